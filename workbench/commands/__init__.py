@@ -1,0 +1,1 @@
+"""Subcommands of ``uuvwb`` (one module each, with ``register(subparsers)``)."""

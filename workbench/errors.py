@@ -1,0 +1,31 @@
+"""Validation errors that name the offending field."""
+
+from __future__ import annotations
+
+import difflib
+
+
+class SpecError(ValueError):
+    """A specification value breaks a rule.
+
+    ``field`` is the dotted name of the offending field (``controller.Kp``), ``rule`` the rule
+    that was broken.  ``str(err)`` reads ``"controller.Kp: must be symmetric positive definite
+    (smallest eigenvalue -0.1)"``.
+    """
+
+    def __init__(self, field: str, rule: str):
+        self.field = field
+        self.rule = rule
+        super().__init__(f"{field}: {rule}")
+
+
+def unknown_key(section: str, key: str, valid: list[str]) -> SpecError:
+    """Error for an unknown key, suggesting the closest valid one."""
+    name = f"{section}.{key}" if section else key
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return SpecError(name, f"unknown key{hint} (valid keys: {', '.join(sorted(valid))})")
+
+
+class SimulationFault(RuntimeError):
+    """A run hit a reported fault (delay beyond the buffer, attitude singularity)."""

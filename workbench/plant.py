@@ -1,0 +1,42 @@
+"""The sampled plant: one period h of eqs. (1)-(2) with zero-order-hold tau (DESIGN.md section 3).
+
+Fixed-step RK4 written as SX (code-generation friendly, fast under mapaccum); the "euler"
+integrator is the one-step model (6)-(7) the predictor assumes, for exactness tests.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .params import VehicleParams
+from .specs import PlantSpec
+from .vehicle import eta_dot_expr, nu_dot_expr
+
+
+def state_derivative_function(params: VehicleParams) -> ca.Function:
+    """f(x, tau) = [J(eta) nu; M^{-1}(p[eta, nu] + tau)], eqs. (1)-(2) with x = [eta; nu]."""
+    x, tau = ca.SX.sym("x", 12), ca.SX.sym("tau", 6)
+    eta, nu = x[:6], x[6:]
+    xdot = ca.vertcat(eta_dot_expr(eta, nu), nu_dot_expr(params, eta, nu, tau))
+    return ca.Function("xdot", [x, tau], [xdot], ["x", "tau"], ["xdot"])
+
+
+def plant_step_function(params: VehicleParams, h: float, spec: PlantSpec) -> ca.Function:
+    """x_{n+1} = Phi_h(x_n, tau) over one sampling period with tau held constant.
+
+    rk4: ``spec.n_sub`` classical RK4 sub-steps of length h/n_sub; euler: x + h f(x, tau).
+    """
+    f = state_derivative_function(params)
+    x, tau = ca.SX.sym("x", 12), ca.SX.sym("tau", 6)
+    if spec.integrator == "euler":
+        xn = x + h * f(x, tau)
+    else:
+        dt = h / spec.n_sub
+        xn = x
+        for _ in range(spec.n_sub):
+            k1 = f(xn, tau)
+            k2 = f(xn + dt / 2 * k1, tau)
+            k3 = f(xn + dt / 2 * k2, tau)
+            k4 = f(xn + dt * k3, tau)
+            xn = xn + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("plant_step", [x, tau], [xn], ["x", "tau"], ["x_next"])

@@ -1,0 +1,256 @@
+"""Symbolic 6-DOF vehicle model in CasADi: eqs. (1)-(2), (4)-(5) and the structured form (8).
+
+Expression helpers take CasADi symbols (SX or MX) and return expressions; ``vehicle_functions``
+freezes them into named ``casadi.Function`` objects for a given :class:`VehicleParams`.
+Notation (DESIGN.md section 2): eta = [x, y, z, phi, theta, psi], nu = [u, v, w, p, q, r],
+eta_dot = J(eta) nu with J = blkdiag(R_zyx, T_zyx).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .params import VehicleParams, skew
+
+N_REG = 15          # number of regressor columns / controller matrices U_i in eq. (13)
+N_PHI = 6 * N_REG   # length of the stacked regressor Phi = [phi_1; ...; phi_15]
+COS_THETA_MIN = 1e-6  # |cos(theta)| below this: T_zyx is singular (theta = +-90 deg)
+
+
+# ---------------------------------------------------------------- kinematics, eq. (2)
+def rotation_zyx(eta):
+    """R_zyx(phi, theta, psi): body -> NED rotation (first block of J in eq. (2))."""
+    phi, th, psi = eta[3], eta[4], eta[5]
+    cphi, sphi, cth, sth, cpsi, spsi = ca.cos(phi), ca.sin(phi), ca.cos(th), ca.sin(th), ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(
+        ca.horzcat(cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth),
+        ca.horzcat(spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi),
+        ca.horzcat(-sth, cth * sphi, cth * cphi),
+    )
+
+
+def attitude_map(eta):
+    """T_zyx(phi, theta): body rates -> Euler-angle rates (second block of J in eq. (2)).
+
+    Singular at theta = +-90 deg; callers check ``cos(theta)`` (see ``attitude_ok``).
+    """
+    phi, th = eta[3], eta[4]
+    cphi, sphi, cth, tth = ca.cos(phi), ca.sin(phi), ca.cos(th), ca.tan(eta[4])
+    return ca.vertcat(
+        ca.horzcat(1, sphi * tth, cphi * tth),
+        ca.horzcat(0, cphi, -sphi),
+        ca.horzcat(0, sphi / cth, cphi / cth),
+    )
+
+
+def attitude_map_inv(eta):
+    """T_zyx^{-1}: Euler-angle rates -> body rates.  Finite for every attitude."""
+    phi, th = eta[3], eta[4]
+    cphi, sphi, cth, sth = ca.cos(phi), ca.sin(phi), ca.cos(th), ca.sin(th)
+    return ca.vertcat(
+        ca.horzcat(1, 0, -sth),
+        ca.horzcat(0, cphi, cth * sphi),
+        ca.horzcat(0, -sphi, cth * cphi),
+    )
+
+
+def J_expr(eta):
+    """J(eta) = blkdiag(R_zyx, T_zyx) of eq. (2)."""
+    return ca.diagcat(rotation_zyx(eta), attitude_map(eta))
+
+
+def J_inv_expr(eta):
+    """J(eta)^{-1} = blkdiag(R_zyx^T, T_zyx^{-1}), used in eqs. (23), (29)."""
+    return ca.diagcat(rotation_zyx(eta).T, attitude_map_inv(eta))
+
+
+def attitude_ok(eta):
+    """1 when |cos(theta)| > COS_THETA_MIN (J finite), else 0."""
+    return ca.fabs(ca.cos(eta[4])) > COS_THETA_MIN
+
+
+# ---------------------------------------------------------------- kinetics, eq. (1)
+def coriolis_matrix(M: np.ndarray, nu):
+    """Fossen's skew-symmetric C(nu) built from the blocks of M (``m2c``), linear in nu."""
+    M = 0.5 * (M + M.T)
+    M11, M12, M21, M22 = M[:3, :3], M[:3, 3:], M[3:, :3], M[3:, 3:]
+    nu1, nu2 = nu[:3], nu[3:]
+    a = ca.mtimes(ca.DM(M11), nu1) + ca.mtimes(ca.DM(M12), nu2)
+    b = ca.mtimes(ca.DM(M21), nu1) + ca.mtimes(ca.DM(M22), nu2)
+    Z = ca.DM.zeros(3, 3)
+    return ca.vertcat(ca.horzcat(Z, -_skew(a)), ca.horzcat(-_skew(a), -_skew(b)))
+
+
+def _skew(a):
+    return ca.vertcat(ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]), ca.horzcat(-a[1], a[0], 0))
+
+
+def damping_matrix(params: VehicleParams, nu):
+    """D(nu) = D_1 + sum_i |nu_i| D_qi (diagonal quadratic drag), eq. (1)."""
+    return ca.DM(params.D1) + ca.diag(ca.fabs(nu) * ca.DM(params.quadratic_damping))
+
+
+def restoring_basis(eta):
+    """k(eta) = R^T e_3 = [-s(theta), c(theta) s(phi), c(theta) c(phi)] and g1 = [k; 0], g2 = [0; k] (eq. (8))."""
+    phi, th = eta[3], eta[4]
+    k = ca.vertcat(-ca.sin(th), ca.cos(th) * ca.sin(phi), ca.cos(th) * ca.cos(phi))
+    z = ca.DM.zeros(3, 1)
+    return ca.vertcat(k, z), ca.vertcat(z, k)
+
+
+def restoring_matrices(params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """B1 = blkdiag(-(W-B) I3, 0), B2 = blkdiag(0, -S(W r_g - B r_b)) so g(eta) = B1 g1 + B2 g2."""
+    W, B = params.weight, params.buoyancy
+    B1 = np.zeros((6, 6))
+    B1[:3, :3] = -(W - B) * np.eye(3)
+    B2 = np.zeros((6, 6))
+    B2[3:, 3:] = -skew(W * params.r_g - B * params.r_b)
+    return B1, B2
+
+
+def restoring_force(params: VehicleParams, eta):
+    """g(eta) of eq. (1) (Fossen's ``gvect``), written through the basis of eq. (8)."""
+    g1, g2 = restoring_basis(eta)
+    B1, B2 = restoring_matrices(params)
+    return ca.mtimes(ca.DM(B1), g1) + ca.mtimes(ca.DM(B2), g2)
+
+
+def p_expr(params: VehicleParams, eta, nu):
+    """p[eta, nu] = -C(nu) nu - D(nu) nu - g(eta), the right-hand side of eq. (4) without tau."""
+    M = params.M
+    return -ca.mtimes(coriolis_matrix(M, nu), nu) - ca.mtimes(damping_matrix(params, nu), nu) \
+        - restoring_force(params, eta)
+
+
+def nu_dot_expr(params: VehicleParams, eta, nu, tau):
+    """eq. (1) with tau_c = v_c = 0: nu_dot = M^{-1}(p[eta, nu] + tau)."""
+    return ca.mtimes(ca.DM(np.linalg.inv(params.M)), p_expr(params, eta, nu) + tau)
+
+
+def eta_dot_expr(eta, nu):
+    """eq. (2) with v_c = 0: eta_dot = J(eta) nu."""
+    return ca.mtimes(J_expr(eta), nu)
+
+
+# ---------------------------------------------------------------- structured form, eqs. (8), (13)
+@dataclass(frozen=True)
+class StructuredTerms:
+    """Constant matrices of eq. (8): C(nu) = sum nu_i C_i, D1, D_qi, B1, B2."""
+
+    C: tuple[np.ndarray, ...]
+    D1: np.ndarray
+    Dq: tuple[np.ndarray, ...]
+    B1: np.ndarray
+    B2: np.ndarray
+
+
+def structured_terms(params: VehicleParams) -> StructuredTerms:
+    """C_i = C(e_i) (C is linear in nu), D_qi = d_i e_i e_i^T, B1, B2 (DESIGN.md section 2)."""
+    M = params.M
+    C = tuple(np.array(ca.DM(coriolis_matrix(M, ca.DM(np.eye(6)[:, i])))) for i in range(6))
+    Dq = tuple(params.quadratic_damping[i] * np.outer(np.eye(6)[i], np.eye(6)[i]) for i in range(6))
+    B1, B2 = restoring_matrices(params)
+    return StructuredTerms(C=C, D1=params.D1.copy(), Dq=Dq, B1=B1, B2=B2)
+
+
+def regressor_expr(eta, nu):
+    """Stacked regressor Phi = [phi_1; ...; phi_15] of eq. (13), length 90.
+
+    phi_i = nu_i nu (i = 1..6), phi_7 = nu, phi_{7+i} = |nu_i| nu, phi_14 = g1(eta), phi_15 = g2(eta),
+    so that r = sum_i U_i phi_i = U_cat Phi with U_cat = [U_1 ... U_15] (6 x 90).
+    """
+    g1, g2 = restoring_basis(eta)
+    cols = [nu[i] * nu for i in range(6)] + [nu] + [ca.fabs(nu[i]) * nu for i in range(6)] + [g1, g2]
+    return ca.vertcat(*cols)
+
+
+def r_expr(U_cat, eta, nu):
+    """eq. (13): r = sum_{i=1}^{15} U_i phi_i = U_cat Phi(eta, nu)."""
+    return ca.mtimes(U_cat, regressor_expr(eta, nu))
+
+
+def u_star(params: VehicleParams) -> np.ndarray:
+    """Ideal controller matrices U*_cat (6 x 90) with r(U*) = p (eq. (8), (13)).
+
+    U*_i = -C_i, U*_7 = -D1, U*_{7+i} = -D_qi, U*_14 = -B1, U*_15 = -B2.  Not unique
+    (nu_i nu_j = nu_j nu_i), so never test convergence of U to U*.
+    """
+    st = structured_terms(params)
+    blocks = [-c for c in st.C] + [-st.D1] + [-d for d in st.Dq] + [-st.B1, -st.B2]
+    return np.hstack(blocks)
+
+
+def split_u(U_cat: np.ndarray) -> list[np.ndarray]:
+    """[U_1, ..., U_15] from U_cat (6 x 90)."""
+    U_cat = np.asarray(U_cat)
+    return [U_cat[:, 6 * i:6 * i + 6] for i in range(N_REG)]
+
+
+# ---------------------------------------------------------------- frozen Functions
+@dataclass(frozen=True)
+class VehicleFunctions:
+    """Named CasADi Functions for one vehicle (inputs in the fixed order eta, nu, tau, U)."""
+
+    J: ca.Function
+    J_inv: ca.Function
+    M: ca.Function
+    C: ca.Function
+    D: ca.Function
+    g: ca.Function
+    p: ca.Function
+    nu_dot: ca.Function
+    eta_dot: ca.Function
+    g1: ca.Function
+    g2: ca.Function
+    regressor: ca.Function
+    r: ca.Function
+    structured_p: ca.Function
+
+
+def vehicle_functions(params: VehicleParams) -> VehicleFunctions:
+    """Freeze the vehicle expressions of eqs. (1), (2), (8), (13) into CasADi SX Functions."""
+    eta, nu, tau = ca.SX.sym("eta", 6), ca.SX.sym("nu", 6), ca.SX.sym("tau", 6)
+    U = ca.SX.sym("U", 6, N_PHI)
+    st = structured_terms(params)
+    g1, g2 = restoring_basis(eta)
+    # eq. (8) written term by term from the constant structured matrices
+    p8 = -sum((nu[i] * ca.mtimes(ca.DM(st.C[i]), nu) for i in range(6)), ca.DM.zeros(6, 1)) \
+        - ca.mtimes(ca.DM(st.D1), nu) \
+        - sum((ca.fabs(nu[i]) * ca.mtimes(ca.DM(st.Dq[i]), nu) for i in range(6)), ca.DM.zeros(6, 1)) \
+        - ca.mtimes(ca.DM(st.B1), g1) - ca.mtimes(ca.DM(st.B2), g2)
+    F = ca.Function
+    return VehicleFunctions(
+        J=F("J", [eta], [J_expr(eta)], ["eta"], ["J"]),
+        J_inv=F("J_inv", [eta], [J_inv_expr(eta)], ["eta"], ["J_inv"]),
+        M=F("M", [], [ca.DM(params.M)], [], ["M"]),
+        C=F("C", [nu], [coriolis_matrix(params.M, nu)], ["nu"], ["C"]),
+        D=F("D", [nu], [damping_matrix(params, nu)], ["nu"], ["D"]),
+        g=F("g", [eta], [restoring_force(params, eta)], ["eta"], ["g"]),
+        p=F("p", [eta, nu], [p_expr(params, eta, nu)], ["eta", "nu"], ["p"]),
+        nu_dot=F("nu_dot", [eta, nu, tau], [nu_dot_expr(params, eta, nu, tau)], ["eta", "nu", "tau"], ["nu_dot"]),
+        eta_dot=F("eta_dot", [eta, nu], [eta_dot_expr(eta, nu)], ["eta", "nu"], ["eta_dot"]),
+        g1=F("g1", [eta], [g1], ["eta"], ["g1"]),
+        g2=F("g2", [eta], [g2], ["eta"], ["g2"]),
+        regressor=F("regressor", [eta, nu], [regressor_expr(eta, nu)], ["eta", "nu"], ["Phi"]),
+        r=F("r", [eta, nu, U], [r_expr(U, eta, nu)], ["eta", "nu", "U"], ["r"]),
+        structured_p=F("structured_p", [eta, nu], [p8], ["eta", "nu"], ["p8"]),
+    )
+
+
+def check_attitude(eta: np.ndarray) -> None:
+    """Raise ValueError when theta is within COS_THETA_MIN of +-90 deg (T_zyx singular)."""
+    th = float(np.asarray(eta, dtype=float).ravel()[4])
+    if abs(np.cos(th)) <= COS_THETA_MIN:
+        raise ValueError(
+            f"eta.theta = {th:.9g} rad is at the zyx Euler singularity (|cos theta| <= {COS_THETA_MIN}): "
+            "J(eta) = blkdiag(R, T) is not defined there")
+
+
+def J_numeric(eta: np.ndarray) -> np.ndarray:
+    """J(eta) as a numpy array, with the singularity guard of :func:`check_attitude`."""
+    check_attitude(eta)
+    e = ca.SX.sym("eta", 6)
+    return np.array(ca.Function("J", [e], [J_expr(e)])(np.asarray(eta, dtype=float)))
