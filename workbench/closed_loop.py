@@ -101,6 +101,12 @@ class StateLayout:
         return np.asarray(z[a:b]).reshape(shp, order="F")
 
 
+def _all_below(v, bound):
+    """1 when every |v_i| < bound.  NaN compares false, so NaN/inf give 0 (mmax would not:
+    fmax ignores NaN)."""
+    return ca.sum1(ca.fabs(v) < bound) >= v.shape[0]
+
+
 def _select_col(H, j, ncol):
     out = 0
     for i in range(ncol):
@@ -181,7 +187,7 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     # ---- sensor link: the sample of t_{n-d} arrives; the newest sample wins
     cands = ca.horzcat(x, P["X_hist"])
     cand = _select_col(cands, d, lay.Ls + 1) + noise
-    finite = ca.mmax(ca.fabs(cand)) < 1e12          # False for NaN/inf: the sample is skipped
+    finite = _all_below(cand, 1e12)                   # 0 for NaN/inf: the sample is skipped
     new = (drop < 0.5) * finite * (n - d > s) * (d <= lay.Ls)
     y = ca.if_else(new, cand, P["y"])
     s_new = ca.if_else(new, n - d, s)
@@ -196,7 +202,7 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     # ---- faults
     pos_err = ca.norm_2(x[:3] - ref_now[:3])
     delay_fault = diag[DIAG_NAMES.index("delay_fault")]
-    state_ok = (ca.mmax(ca.fabs(x_next)) < lim.max_state) * (pos_err < lim.max_pos_err_m)
+    state_ok = _all_below(x_next, lim.max_state) * (pos_err < lim.max_pos_err_m)
     att_ok = ca.fabs(ca.cos(x_next[4])) > 1e-3
     code = ca.if_else(delay_fault > 0, DELAY_FAULT,
                       ca.if_else(state_ok < 0.5, DIVERGED, ca.if_else(att_ok < 0.5, ATTITUDE_FAULT, ALIVE)))

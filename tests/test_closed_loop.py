@@ -1,0 +1,150 @@
+"""Closed loop on the chapter's case study: performance, baselines, engines, faults."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.closed_loop import CONTROLLER_VARIANTS, apply_controller_variant, build_closed_loop
+from workbench.errors import SpecError
+from workbench.simulate import run_closed_loop, simulate
+
+
+@pytest.fixture(scope="module")
+def summaries():
+    from workbench.scenario import load_scenario
+    sc = load_scenario("paper-case-study")
+    return {v: simulate(sc, v).metrics() for v in CONTROLLER_VARIANTS}
+
+
+def test_fixed_ustar_short_transient(summaries):
+    """Section 9: "after a short transient, which is not longer than 7 s"."""
+    m = summaries["fixed-ustar"]
+    assert m["stable"] and m["transient_s"] is not None and m["transient_s"] <= 7.0
+
+
+def test_default_adaptive_tracks_and_beats_fixed_zero(summaries):
+    m, z = summaries["default"], summaries["fixed-zero"]
+    assert m["stable"] and m["steps"] == 600
+    assert m["rms_pos_err_last20_m"] <= 0.02
+    assert m["max_pos_err_maneuver_m"] < z["max_pos_err_maneuver_m"]
+    # adaptation must buy a lot: at most a fifth of the non-adaptive manoeuvre error
+    assert m["max_pos_err_maneuver_m"] <= 0.2 * z["max_pos_err_maneuver_m"]
+
+
+def test_literal_reading_is_pinned(summaries):
+    """The printed algorithm (eq. (29) with base nu_n, eqs. (38)-(39)) does not track: it loses
+    diverges within the first seconds (measured: 4.2 s, forces of 6e6 N).  A change of this
+    behaviour must be noticed."""
+    m = summaries["literal"]
+    assert not m["stable"]
+    assert m["fault"] == "diverged"
+    assert 3.0 <= m["diverged_at_s"] <= 6.0
+    assert m["max_abs_force_N"] > 1e4
+
+
+def test_summary_keys(summaries):
+    keys = {"stable", "diverged_at_s", "transient_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
+            "max_pos_err_maneuver_m", "max_abs_force_N", "max_abs_moment_Nm", "fallback_fraction",
+            "dropped_samples", "U_norm_final", "steps", "wall_time_s"}
+    for m in summaries.values():
+        assert keys <= set(m)
+
+
+def test_rigid_body_bound_default_is_stable():
+    """Reported in the issue note; pinned loosely so a regression shows."""
+    from workbench.scenario import load_scenario
+    m = simulate(load_scenario("rigid-body-bound")).metrics()
+    assert m["stable"] and m["rms_pos_err_last20_m"] <= 0.02
+
+
+def test_vm_mapaccum_equals_python_loop(case_study):
+    """The plain per-step path (debug/reference) and mapaccum agree to 1e-10 (chunk boundaries
+    included: 437 steps is not a multiple of the chunk length)."""
+    sc = case_study.replace(duration_s=43.7)
+    cl = build_closed_loop(sc)
+    a = run_closed_loop(cl, engine="vm")
+    b = run_closed_loop(cl, engine="loop")
+    assert len(a.t) == len(b.t) == 437
+    for name in ("x", "tau", "x_hat", "U_norm", "diag"):
+        A, B = getattr(a, name), getattr(b, name)
+        assert np.max(np.abs(A - B)) <= 1e-10 * max(1.0, np.abs(A).max()), name
+
+
+def test_nan_state_is_diverged_not_alive(case_study):
+    """A non-finite plant state must trip the divergence check inside the compiled step."""
+    cl = build_closed_loop(case_study.replace(duration_s=1.0))
+    z0 = cl.initial_state()
+    a, b, _ = cl.layout.offsets["x"]
+    z0[a + 7] = np.nan
+    _, out = cl.step(z0, cl.inputs()[:, 0])
+    assert float(np.array(out)[cl.output_slices["dead"]][0, 0]) == 1.0
+
+
+def test_divergence_stops_cleanly_and_reports_time(case_study):
+    sc = case_study.replace(limits=case_study.limits.replace(max_pos_err_m=0.12))
+    res = simulate(sc)
+    m = res.metrics()
+    assert not m["stable"] and m["fault"] == "diverged"
+    # the initial error is 0.173 m > 0.12: the very first sample trips the bound
+    assert m["diverged_at_s"] == pytest.approx(0.1)
+    assert len(res.t) == 1 and np.all(np.isfinite(res.x))
+
+
+def test_nan_and_dropped_samples_are_skipped_and_counted(case_study):
+    sc = case_study.replace(duration_s=30.0)
+    cl = build_closed_loop(sc)
+    seq = cl.sequences()
+    noise = seq.noise.copy()
+    bad = np.arange(20, 280, 13)
+    noise[bad, 7] = np.nan
+    drop = seq.drop.copy()
+    drop[[50, 51, 52]] = 1.0
+    from workbench.sampling import SampleSequences
+    seq2 = SampleSequences(sensor_delay=seq.sensor_delay, noise=noise, drop=drop, noise0=seq.noise0)
+    res = run_closed_loop(cl, seq=seq2)
+    m = res.metrics()
+    assert m["stable"] and m["dropped_samples"] == len(bad) + 3
+    assert np.all(np.isfinite(res.y)) and np.all(np.isfinite(res.tau))
+    assert np.all(res.new_sample[bad] == 0) and np.all(res.new_sample[[50, 51, 52]] == 0)
+    assert m["rms_pos_err_last20_m"] <= 0.02
+
+
+def test_stale_sample_beyond_d_max_is_a_reported_fault(case_study):
+    """Many dropped samples age the newest one past D_max: a fault, never a silent clamp."""
+    sc = case_study.replace(noise=case_study.noise.replace(drop_probability=0.9, seed=3), duration_s=20.0)
+    res = simulate(sc)
+    m = res.metrics()
+    assert m["fault"] == "delay beyond D_max"
+    assert res.age[-1] + sc.delay.actuator_steps > sc.delay.D_max
+
+
+def test_actuator_delay_loop_runs(case_study):
+    sc = case_study.replace(delay=case_study.delay.replace(actuator_steps=2), duration_s=40.0)
+    res = simulate(sc)
+    assert res.stable and res.metrics()["rms_pos_err_last20_m"] <= 0.05
+    np.testing.assert_array_equal(res.tau_applied[2:], res.tau[:-2])
+    np.testing.assert_array_equal(res.tau_applied[:2], 0.0)
+
+
+def test_unknown_variant_names_field(case_study):
+    with pytest.raises(SpecError, match="controller: unknown controller variant 'fixed'"):
+        apply_controller_variant(case_study, "fixed")
+
+
+@pytest.mark.parametrize("adaptation,tol", [("residual", 0.02), ("ideal", 0.1)])
+def test_other_adaptations_track(case_study, adaptation, tol):
+    """residual tracks like measured; ideal (true p at the predicted state, analysis only) is
+    stable but learns worse: its gradient is taken at the predicted, not the measured, state."""
+    sc = case_study.replace(controller=case_study.controller.replace(adaptation=adaptation))
+    m = simulate(sc).metrics()
+    assert m["stable"] and m["rms_pos_err_last20_m"] <= tol
+
+
+def test_paper_gain_and_projection_options(case_study):
+    sc = case_study.replace(controller=case_study.controller.replace(gain="paper", alpha=1e-3), duration_s=30.0)
+    r = simulate(sc)
+    assert r.stable
+    sc = case_study.replace(controller=case_study.controller.replace(projection_radius=0.5), duration_s=30.0)
+    r = simulate(sc)
+    assert r.stable and r.U_norm.max() <= 0.5 + 1e-9
