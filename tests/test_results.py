@@ -1,0 +1,63 @@
+"""SimulationResult: save/load, CSV, metrics definitions, plots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.results import SimulationResult
+from workbench.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def result():
+    from workbench.scenario import load_scenario
+    return simulate(load_scenario("paper-case-study").replace(duration_s=40.0))
+
+
+def test_save_load_round_trip(result, tmp_path):
+    p = result.save(tmp_path / "r.npz")
+    r2 = SimulationResult.load(p)
+    for name in ("t", "x", "tau", "x_hat", "diag", "U_norm", "pos_err"):
+        np.testing.assert_array_equal(getattr(r2, name), getattr(result, name))
+    assert r2.meta["scenario"]["name"] == "paper-case-study"
+    assert r2.meta["seed"] == 2011 and "casadi" in r2.meta["versions"]
+    assert r2.metrics() == result.metrics()
+    assert not list(tmp_path.glob(".*tmp"))   # atomic write left no temporary file
+
+
+def test_csv_export(result, tmp_path):
+    p = result.to_csv(tmp_path / "r.csv")
+    head = p.read_text().splitlines()[0].split(",")
+    assert head[:3] == ["t", "eta1", "eta2"] and head[-2:] == ["pos_err", "fallback"]
+    data = np.loadtxt(p, delimiter=",", skiprows=1)
+    assert data.shape == (400, 1 + 12 + 6 + 6 + 2)
+    np.testing.assert_allclose(data[:, 1:13], result.x, rtol=1e-9, atol=1e-12)
+
+
+def test_transient_definition(result):
+    """transient_s: the time after which |position error| stays below 5 cm until 10 s."""
+    m = result.metrics()
+    t, pe = result.t, result.pos_err
+    k = int(round(m["transient_s"] / 0.1))
+    assert np.all(pe[k:100] < 0.05) and pe[k - 1] >= 0.05
+
+
+def test_metrics_windows(result):
+    m = result.metrics()
+    t, pe = result.t, result.pos_err
+    assert m["rms_pos_err_last20_m"] == pytest.approx(np.sqrt(np.mean(pe[t >= 20.0] ** 2)))
+    assert m["max_pos_err_maneuver_m"] == pytest.approx(pe[(t >= 10) & (t <= 30)].max())
+    assert m["max_abs_force_N"] == pytest.approx(np.abs(result.tau[:, :3]).max())
+    assert m["steps"] == 400 and m["dropped_samples"] == 0
+
+
+def test_plots(result, tmp_path):
+    from workbench.plotting import save_figure
+    fig = result.plot("modes")
+    assert len(fig.axes) == 6 and fig.axes[0].get_ylabel() == "x [m]"
+    save_figure(fig, tmp_path / "m.png")
+    save_figure(result.plot("diagnostics"), tmp_path / "d.png")
+    assert (tmp_path / "m.png").stat().st_size > 20_000 and (tmp_path / "d.png").stat().st_size > 20_000
+    with pytest.raises(ValueError, match="unknown plot kind"):
+        result.plot("bode")
