@@ -1,0 +1,96 @@
+"""Sweep planner: resumable (one file per case), classification, table, CLI on a tiny grid."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from workbench.analysis.sweep import (SweepPlan, classify_case, compare_with, load_case_records,
+                                      plan_cases, run_sweep, stability_table, summarise)
+from workbench.cli import main
+from workbench.errors import SpecError
+
+TINY = dict(h=(0.2,), delay_steps=(0, 2), seeds=2, controllers=("fixed-zero",), duration_s=6.0)
+
+
+@pytest.fixture
+def base(case_study):
+    return case_study
+
+
+def test_plan_is_the_product_of_the_axes(base):
+    plan = SweepPlan(h=(0.05, 0.1), delay_steps=(0, 1, 3), seeds=3, controllers=("default", "fixed-zero"),
+                     noise_std=(0.0, 1e-2), m_lower=("M", "M_RB"))
+    cases = plan_cases(base, plan)
+    assert len(cases) == 2 * 2 * 3 * 2 * 2 * 3
+    assert len({c.case_id for c in cases}) == len(cases)
+    c = [c for c in cases if c.d == 0][0]
+    assert c.scenario["delay"]["amplitude"] == 0          # eq. (3): |delta d| <= d_s0 = 0
+    c = [c for c in cases if c.d == 3 and c.m_lower == "M_RB"][0]
+    assert c.scenario["delay"]["amplitude"] == 1 and c.scenario["controller"]["m_lower"] == "M_RB"
+    with pytest.raises(SpecError, match="controller"):
+        SweepPlan(h=(0.1,), delay_steps=(0,), controllers=("nonsense",))
+
+
+def test_interrupted_sweep_resumes_with_every_case_exactly_once(base, tmp_path):
+    plan = SweepPlan(**TINY)
+    total = len(plan_cases(base, plan))
+    assert total == 4
+    first = run_sweep(base, plan, tmp_path, jobs=1, stop_after=2)     # "interrupted" after 2 cases
+    assert first.computed == 2 and len(first.records) == 2
+    files_before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cases").glob("*.json")}
+    assert len(files_before) == 2
+    second = run_sweep(base, plan, tmp_path, jobs=2)                    # restart, in parallel
+    assert second.computed == total - 2 and second.skipped == 2
+    files = sorted(p.name for p in (tmp_path / "cases").glob("*.json"))
+    assert len(files) == total
+    recs = load_case_records(tmp_path / "cases")
+    assert sorted(recs) == sorted(c.case_id for c in plan_cases(base, plan))
+    # the first three were not recomputed (files untouched)
+    for name, mt in files_before.items():
+        assert (tmp_path / "cases" / name).stat().st_mtime_ns == mt
+    third = run_sweep(base, plan, tmp_path, jobs=1)
+    assert third.computed == 0 and len(third.records) == total
+
+
+def test_classification_rules():
+    assert classify_case({"stable": False}) == "unstable"
+    assert classify_case({"stable": True, "rms_pos_err_last20_m": 0.5}) == "bounded-poor"
+    assert classify_case({"stable": True, "rms_pos_err_last20_m": 0.01}) == "stable"
+    assert classify_case({"stable": True, "rms_pos_err_last20_m": None}) == "bounded-poor"
+
+
+def _rec(ctrl, h, d, stable, rms=0.01, seed=0):
+    return {"case_id": f"{ctrl}{h}{d}{seed}", "key": {"controller": ctrl, "h": h, "d": d, "noise_std": 0.0,
+                                                      "m_lower": "M", "delta_d": "auto", "seed": seed},
+            "metrics": {"stable": stable, "rms_pos_err_last20_m": rms}}
+
+
+def test_table_and_comparison_on_hand_made_records():
+    recs = [_rec("a", 0.1, 0, True), _rec("a", 0.1, 1, True), _rec("a", 0.1, 2, False), _rec("a", 0.1, 3, True),
+            _rec("b", 0.1, 0, True), _rec("b", 0.1, 1, True, seed=1), _rec("b", 0.1, 1, False, seed=2),
+            _rec("b", 0.1, 2, True), _rec("b", 0.1, 3, True, rms=1.0)]
+    cells = summarise(recs)
+    tab = {r["controller"]: r for r in stability_table(cells)}
+    assert tab["a"]["largest_stable_d"] == 1 and tab["a"]["largest_stable_d_any"] == 3
+    assert tab["b"]["largest_stable_d"] == 0 and tab["b"]["classes"] == {"0": "stable", "1": "unstable",
+                                                                         "2": "stable", "3": "bounded-poor"}
+    cmp = compare_with(cells, "b", reference="a")
+    assert [(w["d"], w["got"]) for w in cmp["worse_cells"]] == [(1, "unstable"), (3, "bounded-poor")]
+    assert cmp["n_better"] == 1
+
+
+def test_cli_tiny_grid(base, tmp_path, capsys):
+    out = tmp_path / "sw"
+    argv = ["sweep", "--scenario", "paper-case-study", "--h", "0.2", "--delay-steps", "0,8", "--seeds", "1",
+            "--controller", "fixed-zero", "--duration", "30", "--jobs", "1", "--out", str(out), "--json"]
+    assert main(argv) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["cases"] == 2 and s["computed_now"] == 2
+    classes = {(r["h"], d): c for r in s["stability_table"] for d, c in r["classes"].items()}
+    # pinned: at h = 0.2, U = 0 holds d = 0 but diverges with d = 8 (the chapter's hypothesis)
+    assert classes[(0.2, "8")] == "unstable" and classes[(0.2, "0")] != "unstable"
+    assert (out / "map_fixed-zero.png").stat().st_size > 0 and (out / "boundary.png").exists()
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["computed_now"] == 0

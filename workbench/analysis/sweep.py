@@ -1,0 +1,373 @@
+"""Stability maps over (h, T_d) (Section 7.3 of the chapter): plan, run, resume, summarise.
+
+The chapter's hypothesis (Sections 1, 7.3, 10) is that stability needs an upper limit on the
+sampling period h that shrinks as the dead time T_d = d h of eq. (3) grows.  A sweep turns that
+into a map:
+
+* a :class:`SweepPlan` is the product of the axes h x d_s0 (and optionally noise std,
+  M_lower / M, delta-d amplitude, extra controller overrides) x controllers x seeds;
+* every case is one closed-loop run, stored as ONE JSON file named by a hash of everything that
+  defines it (``cases/<controller>-<hash>.json``, written atomically); a case whose file exists
+  is never recomputed, so an interrupted sweep resumes where it stopped (the do-mpc sampler
+  pattern of STYLE.md);
+* cases run in a process pool; workers receive plain scenario dicts and build their own CasADi
+  objects (CasADi Functions are not picklable);
+* cells (all seeds of one grid point) are classified ``stable`` (every seed bounded and settled:
+  rms position error over the last 20 s <= ``poor_threshold_m``), ``bounded-poor`` (every seed
+  bounded, some error above the threshold) or ``unstable`` (some seed diverged).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from ..closed_loop import CONTROLLER_VARIANTS, apply_controller_variant
+from ..errors import SpecError
+from ..results import atomic_write_text
+from ..specs import Scenario
+
+# "paper-gain": the chapter's unmodified law, Gamma_i = alpha_i I (eq. (43)), otherwise the default.
+SWEEP_CONTROLLERS = CONTROLLER_VARIANTS + ("paper-gain",)
+CLASSES = ("stable", "bounded-poor", "unstable")
+POOR_THRESHOLD_M = 0.1
+METRIC_KEYS = ("stable", "fault", "diverged_at_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
+               "max_pos_err_maneuver_m", "transient_s", "fallback_fraction", "U_norm_final",
+               "max_prediction_error", "steps", "wall_time_s")
+CASE_VERSION = 1
+
+
+def controller_scenario(scenario: Scenario, controller: str) -> tuple[Scenario, str]:
+    """(scenario, simulate-variant) for a sweep controller name."""
+    if controller == "paper-gain":
+        return scenario.replace(controller=scenario.controller.replace(gain="paper")), "default"
+    if controller not in CONTROLLER_VARIANTS:
+        raise SpecError("controller", f"unknown controller {controller!r} (valid: {', '.join(SWEEP_CONTROLLERS)})")
+    return scenario, controller
+
+
+def m_lower_value(v: Any) -> Any:
+    """'M', 'M_RB' or a scale in (0, 1] (as ControllerDesign.m_lower)."""
+    if isinstance(v, str) and v not in ("M", "M_RB"):
+        try:
+            return float(v)
+        except ValueError:
+            raise SpecError("m_lower", f"must be M, M_RB or a scale in (0, 1], got {v!r}") from None
+    return v
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """The axes of a sweep.  ``None`` on an optional axis keeps the base scenario's value.
+
+    h:           sampling periods [s]
+    delay_steps: nominal sensor delays d_s0 (T_d = d h, eq. (3))
+    seeds:       noise seeds per cell (seed = base seed + k)
+    controllers: names from SWEEP_CONTROLLERS
+    noise_std:   measurement noise std (all 12 channels)
+    m_lower:     lower bounds M_lower ('M', 'M_RB' or a scale of M)
+    delta_d:     delta-d amplitudes; None = min(base amplitude, d_s0) (eq. (3): |delta d| <= d_s0)
+    overrides:   extra ControllerDesign fields applied to every case (e.g. {"leakage": 1e-3})
+    duration_s:  run length; None = the base scenario's
+    """
+
+    h: tuple[float, ...]
+    delay_steps: tuple[int, ...]
+    seeds: int = 3
+    controllers: tuple[str, ...] = ("default",)
+    noise_std: tuple[float, ...] | None = None
+    m_lower: tuple[Any, ...] | None = None
+    delta_d: tuple[int, ...] | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.h or any(not (0 < float(v) <= 2) for v in self.h):
+            raise SpecError("h", "needs at least one value in (0, 2]")
+        if not self.delay_steps or any(int(d) < 0 for d in self.delay_steps):
+            raise SpecError("delay_steps", "needs at least one value >= 0")
+        if int(self.seeds) < 1:
+            raise SpecError("seeds", "must be >= 1")
+        for c in self.controllers:
+            if c not in SWEEP_CONTROLLERS:
+                raise SpecError("controller", f"unknown controller {c!r} (valid: {', '.join(SWEEP_CONTROLLERS)})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"h": list(self.h), "delay_steps": list(self.delay_steps), "seeds": int(self.seeds),
+                "controllers": list(self.controllers),
+                "noise_std": None if self.noise_std is None else list(self.noise_std),
+                "m_lower": None if self.m_lower is None else list(self.m_lower),
+                "delta_d": None if self.delta_d is None else list(self.delta_d),
+                "overrides": dict(self.overrides), "duration_s": self.duration_s}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a sweep: a grid point, a controller and a seed."""
+
+    controller: str
+    h: float
+    d: int
+    noise_std: float
+    m_lower: Any
+    delta_d: Any                      # amplitude, or "auto" = min(base amplitude, d_s0)
+    seed: int
+    scenario: dict[str, Any]          # full scenario dict (before the controller variant)
+
+    @property
+    def key(self) -> dict[str, Any]:
+        return {"controller": self.controller, "h": self.h, "d": self.d, "noise_std": self.noise_std,
+                "m_lower": self.m_lower, "delta_d": self.delta_d, "seed": self.seed}
+
+    @property
+    def case_id(self) -> str:
+        blob = json.dumps({"v": CASE_VERSION, "key": self.key, "scenario": self.scenario}, sort_keys=True)
+        return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+    @property
+    def filename(self) -> str:
+        return f"{self.controller}-{self.case_id}.json"
+
+
+def plan_cases(base: Scenario, plan: SweepPlan) -> list[Case]:
+    """Every case of ``plan`` on ``base``, in a fixed order (controllers outermost)."""
+    noise_axis = plan.noise_std if plan.noise_std is not None else (float(np.max(base.noise.std)),)
+    ml_axis = plan.m_lower if plan.m_lower is not None else (base.controller.m_lower,)
+    cases = []
+    for ctrl, h, d, nz, ml in itertools.product(plan.controllers, plan.h, plan.delay_steps, noise_axis, ml_axis):
+        dd_axis = plan.delta_d if plan.delta_d is not None else ("auto",)
+        for dd in dd_axis:
+            amp = min(base.delay.amplitude, int(d)) if dd == "auto" else int(dd)
+            if amp > int(d):
+                continue  # eq. (3): |delta d| <= d_s0
+            for k in range(int(plan.seeds)):
+                sc = scenario_for(base, plan, float(h), int(d), float(nz), m_lower_value(ml), amp,
+                                  base.noise.seed + k)
+                cases.append(Case(controller=ctrl, h=float(h), d=int(d), noise_std=float(nz),
+                                  m_lower=m_lower_value(ml), delta_d=dd if dd == "auto" else amp,
+                                  seed=base.noise.seed + k, scenario=sc.to_dict()))
+    return cases
+
+
+def scenario_for(base: Scenario, plan: SweepPlan, h: float, d: int, noise_std: float, m_lower: Any,
+                 delta_d: int, seed: int) -> Scenario:
+    """The base scenario moved to one grid point."""
+    c = base.controller.replace(h=h, m_lower=m_lower, **plan.overrides)
+    pattern = base.delay.pattern if delta_d > 0 else "none"
+    if pattern in ("none", "list") and delta_d > 0:
+        pattern = "uniform"
+    dl = base.delay.replace(sensor_steps=d, amplitude=delta_d, pattern=pattern, max_steps=0)
+    nz = base.noise.replace(std=noise_std, seed=seed)
+    sc = base.replace(controller=c, delay=dl, noise=nz)
+    if plan.duration_s is not None:
+        sc = sc.replace(duration_s=float(plan.duration_s))
+    return sc
+
+
+def classify_case(metrics: dict[str, Any], poor_threshold_m: float = POOR_THRESHOLD_M) -> str:
+    """unstable (diverged or faulted), bounded-poor (rms error over the last 20 s above the
+    threshold, or not available), else stable."""
+    if not metrics.get("stable"):
+        return "unstable"
+    rms = metrics.get("rms_pos_err_last20_m")
+    if rms is None or not np.isfinite(rms) or rms > poor_threshold_m:
+        return "bounded-poor"
+    return "stable"
+
+
+def run_case(scenario_dict: dict[str, Any], controller: str, engine: str) -> dict[str, Any]:
+    """Worker: build and run one case from plain data; returns the metrics subset."""
+    from ..commands.simulate import resolve_engine
+    from ..simulate import ENGINES, simulate
+    sc, variant = controller_scenario(Scenario.from_dict(scenario_dict), controller)
+    eng = resolve_engine(engine)
+    if eng not in ENGINES:  # generated-C engine announced but simulate() does not run it yet
+        eng = "vm"
+    res = simulate(sc, variant, engine=eng)
+    m = res.metrics()
+    out = {k: m.get(k) for k in METRIC_KEYS}
+    out["engine"] = res.meta.get("engine")
+    return out
+
+
+def _worker(args: tuple) -> tuple[str, dict[str, Any]]:
+    path, case_id, key, scenario_dict, controller, engine = args
+    metrics = run_case(scenario_dict, controller, engine)
+    rec = {"case_id": case_id, "key": key, "metrics": metrics, "scenario": scenario_dict}
+    atomic_write_text(Path(path), json.dumps(rec, sort_keys=True) + "\n")
+    return case_id, rec
+
+
+def load_case_records(cases_dir: Path) -> dict[str, dict[str, Any]]:
+    """Finished cases in ``cases_dir`` by case id (temporary/partial files are ignored)."""
+    out = {}
+    if not cases_dir.is_dir():
+        return out
+    for p in sorted(cases_dir.glob("*.json")):
+        if p.name.startswith("."):
+            continue
+        try:
+            rec = json.loads(p.read_text())
+        except (json.JSONDecodeError, OSError):
+            continue  # cannot happen with atomic writes; recompute to be safe
+        out[rec["case_id"]] = rec
+    return out
+
+
+@dataclass
+class SweepRun:
+    """What ``run_sweep`` did: all records of the plan, and how many it computed now."""
+
+    records: list[dict[str, Any]]
+    computed: int
+    skipped: int
+
+
+def run_sweep(base: Scenario, plan: SweepPlan, out: str | Path, *, jobs: int | None = None,
+              engine: str = "auto", progress: Callable[[int, int], None] | None = None,
+              stop_after: int | None = None) -> SweepRun:
+    """Run every case of ``plan`` not yet stored in ``out/cases``; return all its records.
+
+    jobs: worker processes (default os.cpu_count(); 1 runs in this process).
+    stop_after: stop (as an interruption would) after this many newly computed cases -- used by
+    the resume test; the finished cases stay on disk.
+    """
+    out = Path(out)
+    cases_dir = out / "cases"
+    cases_dir.mkdir(parents=True, exist_ok=True)
+    cases = plan_cases(base, plan)
+    done = load_case_records(cases_dir)
+    todo = [c for c in cases if c.case_id not in done]
+    if stop_after is not None:
+        todo = todo[:int(stop_after)]
+    total, n_done = len(cases), len(cases) - len([c for c in cases if c.case_id not in done])
+    if progress:
+        progress(n_done, total)
+    args = [(str(cases_dir / c.filename), c.case_id, c.key, c.scenario, c.controller, engine) for c in todo]
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    computed = 0
+    if jobs <= 1 or len(args) <= 1:
+        for a in args:
+            cid, rec = _worker(a)
+            done[cid] = rec
+            computed += 1
+            if progress:
+                progress(n_done + computed, total)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futs = [pool.submit(_worker, a) for a in args]
+            try:
+                for f in as_completed(futs):
+                    cid, rec = f.result()
+                    done[cid] = rec
+                    computed += 1
+                    if progress:
+                        progress(n_done + computed, total)
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+    records = [done[c.case_id] for c in cases if c.case_id in done]
+    return SweepRun(records=records, computed=computed, skipped=len(cases) - len(todo))
+
+
+# ------------------------------------------------------------------ summary
+def _cell_key(key: dict[str, Any]) -> tuple:
+    return (key["controller"], key["noise_std"], str(key["m_lower"]), key["delta_d"], key["h"], key["d"])
+
+
+def summarise(records: Iterable[dict[str, Any]], poor_threshold_m: float = POOR_THRESHOLD_M) -> list[dict[str, Any]]:
+    """Cells (all seeds of a grid point): class = worst seed class, with the seed metrics."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for rec in records:
+        groups.setdefault(_cell_key(rec["key"]), []).append(rec)
+    cells = []
+    for ck, recs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0])):
+        classes = [classify_case(r["metrics"], poor_threshold_m) for r in recs]
+        worst = max(classes, key=CLASSES.index)
+
+        def vals(name):
+            v = [r["metrics"].get(name) for r in recs]
+            return [float(x) for x in v if x is not None and np.isfinite(x)]
+
+        rms, mx = vals("rms_pos_err_last20_m"), vals("max_pos_err_maneuver_m")
+        k0 = recs[0]["key"]
+        cells.append({"controller": k0["controller"], "noise_std": k0["noise_std"], "m_lower": k0["m_lower"],
+                      "delta_d": k0["delta_d"], "h": k0["h"], "d": k0["d"], "T_d": k0["h"] * k0["d"],
+                      "class": worst, "seeds": len(recs), "n_stable": classes.count("stable"),
+                      "n_unstable": classes.count("unstable"),
+                      "rms_pos_err_last20_m_max": max(rms) if rms else None,
+                      "max_pos_err_maneuver_m_max": max(mx) if mx else None,
+                      "fallback_fraction_mean": float(np.mean(vals("fallback_fraction"))) if vals("fallback_fraction") else None})
+    return cells
+
+
+def condition_label(cell: dict[str, Any]) -> str:
+    return f"noise={cell['noise_std']:g}, M_lower={cell['m_lower']}, dd={cell['delta_d']}"
+
+
+def stability_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per controller, condition and h: the largest d with every d' <= d stable (the boundary)
+    and the largest stable d anywhere in the grid (None: no stable cell)."""
+    groups: dict[tuple, dict[float, dict[int, str]]] = {}
+    for c in cells:
+        g = groups.setdefault((c["controller"], condition_label(c)), {})
+        g.setdefault(c["h"], {})[c["d"]] = c["class"]
+    rows = []
+    for (ctrl, cond), by_h in sorted(groups.items()):
+        for h in sorted(by_h):
+            ds = by_h[h]
+            boundary = None
+            for d in sorted(ds):
+                if ds[d] != "stable":
+                    break
+                boundary = d
+            stable_ds = [d for d in ds if ds[d] == "stable"]
+            rows.append({"controller": ctrl, "condition": cond, "h": h, "largest_stable_d": boundary,
+                         "largest_stable_d_any": max(stable_ds) if stable_ds else None,
+                         "classes": {str(d): ds[d] for d in sorted(ds)}})
+    return rows
+
+
+def compare_with(cells: list[dict[str, Any]], controller: str, reference: str = "fixed-zero") -> dict[str, Any]:
+    """Cells where ``reference`` is stable but ``controller`` is not (item 6's criterion)."""
+    def idx(name):
+        return {(c["noise_std"], str(c["m_lower"]), c["delta_d"], c["h"], c["d"]): c for c in cells
+                if c["controller"] == name}
+    ref, ctl = idx(reference), idx(controller)
+    common = [k for k in ref if k in ctl]
+    worse = [dict(zip(("noise_std", "m_lower", "delta_d", "h", "d"), k), ref=ref[k]["class"], got=ctl[k]["class"])
+             for k in common if ref[k]["class"] == "stable" and ctl[k]["class"] != "stable"]
+    better = [k for k in common if ref[k]["class"] != "stable" and ctl[k]["class"] == "stable"]
+    return {"controller": controller, "reference": reference, "cells": len(common),
+            "reference_stable": sum(ref[k]["class"] == "stable" for k in common),
+            "controller_stable": sum(ctl[k]["class"] == "stable" for k in common),
+            "worse_cells": worse, "n_worse": len(worse), "n_better": len(better)}
+
+
+def empirical_h_max(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Stability boundary h_max(T_d): per controller, condition and d, the largest h with every
+    h' <= h stable in the grid (None when the smallest h is already not stable)."""
+    groups: dict[tuple, dict[int, dict[float, str]]] = {}
+    for c in cells:
+        groups.setdefault((c["controller"], condition_label(c)), {}).setdefault(c["d"], {})[c["h"]] = c["class"]
+    rows = []
+    for (ctrl, cond), by_d in sorted(groups.items()):
+        for d in sorted(by_d):
+            hs = by_d[d]
+            hmax = None
+            for h in sorted(hs):
+                if hs[h] != "stable":
+                    break
+                hmax = h
+            rows.append({"controller": ctrl, "condition": cond, "d": d, "h_max": hmax,
+                         "T_d_at_h_max": None if hmax is None else hmax * d})
+    return rows
