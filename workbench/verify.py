@@ -102,8 +102,12 @@ def design_cases(vehicle: VehicleParams, rng: np.random.Generator) -> list[tuple
 
 
 def random_points(vehicle: VehicleParams, h: float, n: int, rng: np.random.Generator, *,
-                  U_scale: float = 0.3, errors: float = 0.0) -> dict[str, np.ndarray]:
-    """n random points, as horizontally stacked arrays by INPUT_NAMES (U: 6 x 90n, x: zeros)."""
+                  U_scale: float = 0.3, errors: float = 0.0, Kp: np.ndarray | None = None,
+                  near_path: float = 0.0) -> dict[str, np.ndarray]:
+    """n random points, as horizontally stacked arrays by INPUT_NAMES (U: 6 x 90n, x: zeros).
+
+    A fraction ``near_path`` of them has nu~_n = nu_n + w_n of order 1e-2 (eq. (23), gain ``Kp``):
+    there the discriminant of (40) is often negative, so the fallback (60) is reached."""
     eta = np.vstack([rng.uniform(-3, 3, (3, n)), rng.uniform(-np.pi, np.pi, (1, n)),
                      rng.uniform(-1.2, 1.2, (1, n)), rng.uniform(-np.pi, np.pi, (1, n))])
     nu = rng.normal(0, 0.5, (6, n))
@@ -111,6 +115,11 @@ def random_points(vehicle: VehicleParams, h: float, n: int, rng: np.random.Gener
     eta_r_dot = rng.normal(0, 0.3, (6, n))
     eta_r1 = eta_r + h * eta_r_dot + rng.normal(0, 0.02, (6, n))
     eta_r1_dot = eta_r_dot + rng.normal(0, 0.05, (6, n))
+    Kp = np.eye(6) if Kp is None else np.asarray(Kp)
+    for j in range(int(round(near_path * n))):
+        ref = np.r_[eta_r[:, j], eta_r_dot[:, j], eta_r1[:, j], eta_r1_dot[:, j]]
+        w = np.array(hf._kinematics()(eta[:, j], nu[:, j], ref, Kp, h)[2]).ravel()
+        nu[:, j] = -w + rng.normal(0, 1e-2, 6)
     Us = u_star(vehicle)
     U = np.hstack([Us + U_scale * rng.standard_normal(Us.shape) * (np.abs(Us) + 1.0) for _ in range(n)])
     return {"x_hat": np.vstack([eta, nu]), "ref_a": np.vstack([eta_r, eta_r_dot]),
@@ -328,7 +337,7 @@ def run_checks(points: int = 48, seed: int = 4, vehicle: VehicleParams | None = 
     cases = design_cases(vehicle, rng)
     per = max(1, int(np.ceil(points / len(cases))))
     for label, design, M_lower in cases:
-        pts = random_points(vehicle, design.h, per, rng)
+        pts = random_points(vehicle, design.h, per, rng, Kp=np.asarray(design.Kp), near_path=0.35)
         for reading in READINGS:
             _run_setting(vehicle, label, design, M_lower, reading, pts, table, margin)
     _ustar_check(vehicle, per, rng, table, margin)
