@@ -120,7 +120,11 @@ class SimulationResult:
 
     @property
     def prediction_error(self) -> np.ndarray:
-        """x(t_{n+d_a}) - x_hat_n for the samples where the true state is known, shape (n, 12)."""
+        """x(t_{n+d_a}) - x_hat_n for the samples where the true state is known, shape (n, 12).
+
+        The global prediction errors [eps_eta; eps_nu] of eqs. (10)-(11) (there one step ahead,
+        here over the whole delay chain (12)-(16)), against the true, noise-free state.
+        """
         da = self.d_a
         m = len(self.t) - da
         return self.x[da:da + m] - self.x_hat[:m]

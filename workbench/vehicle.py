@@ -131,7 +131,7 @@ def nu_dot_expr(params: VehicleParams, eta, nu, tau):
 
 
 def eta_dot_expr(eta, nu):
-    """eq. (2) with v_c = 0: eta_dot = J(eta) nu."""
+    """eq. (2) with v_c = 0: eta_dot = J(eta) nu (q[eta, nu] of eqs. (5), (9))."""
     return ca.mtimes(J_expr(eta), nu)
 
 
