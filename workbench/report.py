@@ -1,0 +1,281 @@
+"""``uuvwb report``: what a reviewer reads, built from saved results.
+
+The report is a list of sections made of blocks (paragraph, table, figure, code), rendered
+twice from the same structure: ``report.md`` (figures beside it) and a self-contained
+``index.html`` (figures embedded).  Every number in it comes from a result saved under
+``data/`` in the same folder; everything is written to a temporary folder and moved into
+place only when complete (:func:`workbench.outputs.staged_dir`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .closed_loop import CONTROLLER_VARIANTS
+from .outputs import staged_dir
+from .plotting import modes_figure, save_figure
+from .results import SimulationResult, atomic_write_text, versions
+from .scenario import load_scenario
+from .specs import Scenario
+
+
+# ------------------------------------------------------------------ document model
+@dataclass
+class Para:
+    text: str
+
+
+@dataclass
+class Table:
+    header: list[str]
+    rows: list[list[Any]]
+    caption: str = ""
+
+
+@dataclass
+class Figure:
+    path: str          # relative to the report folder
+    caption: str
+
+
+@dataclass
+class Code:
+    text: str
+
+
+@dataclass
+class Section:
+    title: str
+    anchor: str
+    blocks: list[Any] = field(default_factory=list)
+
+
+def fmt(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            return "∞" if v > 0 else ("−∞" if v < 0 else "NaN")
+        a = abs(float(v))
+        return f"{v:.4g}" if (a == 0 or 1e-3 <= a < 1e5) else f"{v:.3e}"
+    return str(v)
+
+
+def render_markdown(title: str, sections: list[Section]) -> str:
+    out = [f"# {title}", ""]
+    out += ["Contents: " + " · ".join(f"[{s.title}](#{s.anchor})" for s in sections), ""]
+    for s in sections:
+        out += [f"## {s.title}", f'<a id="{s.anchor}"></a>', ""]
+        for b in s.blocks:
+            if isinstance(b, Para):
+                out += [b.text, ""]
+            elif isinstance(b, Table):
+                if b.caption:
+                    out += [f"*{b.caption}*", ""]
+                out += ["| " + " | ".join(b.header) + " |", "|" + "---|" * len(b.header)]
+                out += ["| " + " | ".join(fmt(c).replace("|", "\\|") for c in r) + " |" for r in b.rows]
+                out += [""]
+            elif isinstance(b, Figure):
+                out += [f"![{b.caption}]({b.path})", "", f"*{b.caption}*", ""]
+            elif isinstance(b, Code):
+                out += ["```", b.text, "```", ""]
+    return "\n".join(out)
+
+
+CSS = """
+body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
+h1{border-bottom:2px solid #2a6;padding-bottom:.3em} h2{margin-top:2em;border-bottom:1px solid #ccc;padding-bottom:.2em}
+table{border-collapse:collapse;margin:.8em 0;font-size:.9em} th,td{border:1px solid #bbb;padding:.25em .6em;text-align:right}
+th{background:#eef5ee} td:first-child,th:first-child{text-align:left}
+figure{margin:1em 0} figure img{max-width:100%;border:1px solid #ddd} figcaption{font-size:.9em;color:#555}
+pre{background:#f6f6f6;padding:.6em;overflow-x:auto;font-size:.85em} nav a{margin-right:.8em}
+.caption{font-style:italic;color:#444}
+"""
+
+
+def _inline(text: str) -> str:
+    """Escape, then allow `code` spans."""
+    parts = html.escape(text).split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+
+
+def render_html(title: str, sections: list[Section], root: Path) -> str:
+    out = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+           f"<style>{CSS}</style></head><body>", f"<h1>{html.escape(title)}</h1>",
+           "<nav>" + "".join(f"<a href='#{s.anchor}'>{html.escape(s.title)}</a>" for s in sections) + "</nav>"]
+    for s in sections:
+        out.append(f"<section id='{s.anchor}'><h2>{html.escape(s.title)}</h2>")
+        for b in s.blocks:
+            if isinstance(b, Para):
+                out.append(f"<p>{_inline(b.text)}</p>")
+            elif isinstance(b, Table):
+                if b.caption:
+                    out.append(f"<p class='caption'>{_inline(b.caption)}</p>")
+                out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in b.header) + "</tr>")
+                for r in b.rows:
+                    out.append("<tr>" + "".join(f"<td>{html.escape(fmt(c))}</td>" for c in r) + "</tr>")
+                out.append("</table>")
+            elif isinstance(b, Figure):
+                data = base64.b64encode((root / b.path).read_bytes()).decode()
+                out.append(f"<figure><img alt='{html.escape(b.caption)}' src='data:image/png;base64,{data}'>"
+                           f"<figcaption>{_inline(b.caption)}</figcaption></figure>")
+            elif isinstance(b, Code):
+                out.append(f"<pre>{html.escape(b.text)}</pre>")
+        out.append("</section>")
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------ sections
+def git_revision() -> str:
+    try:
+        p = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                           cwd=Path(__file__).parent)
+        rev = p.stdout.strip() if p.returncode == 0 else "unknown"
+        d = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True, timeout=10,
+                           cwd=Path(__file__).parent)
+        return rev + (" (with uncommitted changes)" if d.returncode == 0 and d.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def section_model(sc: Scenario) -> Section:
+    from .commands.model import model_card
+    card = model_card(sc.vehicle)
+    P = card["parameters"]
+    rows = [["mass m [kg]", P["mass"]], ["weight W [N]", P["weight"]], ["buoyancy B [N]", P["buoyancy"]],
+            ["W − B [N]", card["W_minus_B"]], ["r_g [m]", str(np.round(P["r_g"], 4).tolist())],
+            ["r_b [m]", str(np.round(P["r_b"], 4).tolist())],
+            ["diag(M_A)", str(np.round(np.diag(np.array(P["added_mass"])), 4).tolist())],
+            ["diag(D_1)", str(np.round(np.diag(np.array(P["linear_damping"])), 4).tolist())],
+            ["quadratic drag d_i", str(P["quadratic_damping"])],
+            ["eig(M)", str(np.round(card["M_eigenvalues"], 4).tolist())]]
+    M_l = sc.controller.M_lower(sc.vehicle_params)
+    gap = np.linalg.eigvalsh(sc.vehicle_params.M - M_l)
+    return Section("Vehicle model", "model", [
+        Para(f"Vehicle `{card['vehicle']}` ({card['source']}); eqs. (1)-(2) with Fossen's C(ν) from the blocks "
+             "of M, diagonal quadratic drag and the restoring force g(η) written as B1 g1 + B2 g2 (eq. (8))."),
+        Table(["parameter", "value"], rows),
+        Para(f"Controller lower bound M_lower = {sc.controller.m_lower}: eig(M − M_lower) ∈ "
+             f"[{fmt(gap.min())}, {fmt(gap.max())}] (must be ≥ 0: a Loewner lower bound). Structured form (8) "
+             f"residual at the origin: {fmt(card['structured_residual'])}."),
+    ])
+
+
+def section_conditions(sc: Scenario) -> tuple[Section, dict]:
+    from .analysis.conditions import scenario_conditions
+    res = scenario_conditions(sc)
+    rows = [[c["equation"], c["name"], c["holds"], c["margin"], c["h_max"], c.get("note", "")] for c in res["conditions"]]
+    verdict = "all hold" if res["holds"] else f"{len(res['violated'])} violated"
+    return Section("Design conditions (55)-(57)", "conditions", [
+        Para(f"Design h = {res['h']} s, K_p, K_v as in the scenario, M_lower = {sc.controller.m_lower}: {verdict}; the "
+             f"largest h any condition admits is h_max = {fmt(res['h_max'])} s. (55) orders non-symmetric matrices and "
+             "is tested in its eigenvalue form; the Euclidean contraction is what Q = η̃ᵀη̃ + ν̃ᵀν̃ of eq. (21) needs."),
+        Table(["equation", "condition", "holds", "margin", "h_max [s]", "note"], rows),
+    ]), res
+
+
+def run_case_study(sc: Scenario, data: Path, variants, progress) -> dict[str, SimulationResult]:
+    """One run per controller variant, saved to ``data/`` and read back.  The CasADi VM is used:
+    for five one-off runs (0.1-0.2 s each) it beats compiling five generated-C variants cold."""
+    from .simulate import simulate
+    engine = "vm"
+    out = {}
+    for v in variants:
+        r = simulate(sc, v, engine=engine)
+        r.save(data / f"case-{v}.npz")
+        out[v] = SimulationResult.load(data / f"case-{v}.npz")   # the report reads what it saved
+        progress(f"case study: {v}")
+    return out
+
+
+def section_case_study(sc: Scenario, runs: dict[str, SimulationResult], root: Path) -> Section:
+    figs = root / "figures"
+    save_figure(modes_figure([runs["default"]]), figs / "modes_default.png")
+    others = [v for v in runs if v != "default" and runs[v].stable]
+    save_figure(modes_figure([runs["default"]] + [runs[v] for v in others], ["default"] + others),
+                figs / "modes_baselines.png")
+    save_figure(runs["default"].plot("diagnostics"), figs / "diagnostics_default.png")
+    keys = ["stable", "diverged_at_s", "transient_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
+            "max_pos_err_maneuver_m", "max_abs_force_N", "max_abs_moment_Nm", "fallback_fraction", "U_norm_final"]
+    rows = []
+    for v, r in runs.items():
+        m = r.metrics()
+        rows.append([v] + [m[k] for k in keys])
+    unstable = [v for v in runs if not runs[v].stable]
+    return Section("Case study (Section 9, Fig. 2)", "case-study", [
+        Para(sc.description),
+        Figure("figures/modes_default.png", "The six modes of the default adaptive controller against their references "
+                                            "(the chapter's Fig. 2)."),
+        Table(["controller"] + keys, rows, "Summary metrics per controller (positions in m, angles in rad, s)."),
+        Figure("figures/modes_baselines.png", "Default controller and the stable baselines"
+               + (f"; not drawn (unstable): {', '.join(unstable)}." if unstable else ".")),
+        Figure("figures/diagnostics_default.png", "Default controller: tracking errors, τ, ‖U_i‖, prediction error "
+                                                  "and the fallback (60) events."),
+    ])
+
+
+def section_provenance(sc: Scenario, wall: float, extra: dict[str, Any]) -> Section:
+    v = versions()
+    rows = [[k, val] for k, val in v.items()] + [["git revision", git_revision()], ["scenario", sc.name],
+                                                   ["seed", sc.noise.seed], ["report wall time [s]", round(wall, 1)]]
+    rows += [[k, val] for k, val in extra.items()]
+    return Section("Provenance", "provenance", [
+        Table(["item", "value"], rows),
+        Para("The full scenario, as run:"), Code(json.dumps(sc.to_dict(), indent=1, default=str)),
+        Para("Every figure and table above is drawn from the files in `data/` of this folder."),
+    ])
+
+
+# ------------------------------------------------------------------ driver
+SECTION_ORDER = ("model", "conditions", "case-study", "prediction", "verification", "stability-map",
+                 "influence", "provenance")
+
+
+def build_report(scenario: str | Scenario = "paper-case-study", out: str | Path = "reports/report", *,
+                 full: bool = False, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Write ``out/index.html``, ``out/report.md``, ``out/figures/*.png`` and ``out/data/``."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    t0 = time.perf_counter()
+    log = log or (lambda s: None)
+
+    def step(msg: str) -> None:
+        log(f"[{time.perf_counter() - t0:6.1f} s] {msg}")
+
+    out = Path(out)
+    with staged_dir(out) as root:
+        (root / "figures").mkdir()
+        data = root / "data"
+        data.mkdir()
+        atomic_write_text(data / "scenario.json", json.dumps(sc.to_dict(), indent=1, default=str))
+        sections: list[Section] = [section_model(sc)]
+        step("vehicle model")
+        sec, cond = section_conditions(sc)
+        atomic_write_text(data / "conditions.json", json.dumps(cond, indent=1, default=str))
+        sections.append(sec)
+        step("design conditions")
+        runs = run_case_study(sc, data, CONTROLLER_VARIANTS, step)
+        sections.append(section_case_study(sc, runs, root))
+        from . import report_sections as extra_sections
+        sections += extra_sections.analysis_sections(sc, root, data, full=full, step=step)
+        wall = time.perf_counter() - t0
+        sections.append(section_provenance(sc, wall, {"full grid": full}))
+        title = f"UUV workbench report — {sc.name}"
+        atomic_write_text(root / "report.md", render_markdown(title, sections))
+        atomic_write_text(root / "index.html", render_html(title, sections, root))
+        step("rendered report.md and index.html")
+        summary = {"out": str(out), "sections": [s.title for s in sections], "wall_time_s": time.perf_counter() - t0,
+                   "figures": sorted(p.name for p in (root / "figures").glob("*.png"))}
+        atomic_write_text(data / "report_summary.json", json.dumps(summary, indent=1))
+    return summary
