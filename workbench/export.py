@@ -38,7 +38,7 @@ import numpy as np
 
 from .closed_loop import DEAD_REASONS, OUTPUT_FIELDS, ClosedLoop, build_closed_loop
 from .codegen import OPT_FLAGS, STRICT_FLAGS, generate_sources
-from .controller import DIAG_NAMES, controller_constants, controller_step_function
+from .controller import DIAG_NAMES, controller_step_function
 from .outputs import staged_dir
 from .plant import plant_step_function
 from .specs import Scenario
@@ -67,17 +67,29 @@ def _dense_renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, ins, outs, f.name_in(), f.name_out())
 
 
+def _inner(cl: ClosedLoop, name: str, build) -> ca.Function:
+    """The Function ``name`` the closed-loop step itself calls (so the export shares its code), else
+    ``build()`` from the same builders (CasADi without ``find_functions``)."""
+    try:
+        found = [f for f in cl.step.find_functions() if f.name() == name]
+    except AttributeError:
+        found = []
+    return found[0] if found else build()
+
+
 def export_functions(scenario: Scenario) -> ExportFunctions:
-    """controller_step, plant_step (the same builders the closed loop uses) and closed_loop_step."""
+    """controller_step and plant_step (the very Functions the closed loop calls) and closed_loop_step."""
     sc = scenario
     veh = sc.vehicle_params
-    k = controller_constants(sc.controller, veh, sc.delay.actuator_steps, sc.delay.D_max)
     model = model_name(sc)
     cl = build_closed_loop(sc)
+    k = cl.constants
+    ctrl = _inner(cl, "controller_step", lambda: controller_step_function(sc.controller, veh, k))
+    plant = _inner(cl, "plant_step", lambda: plant_step_function(veh, sc.controller.h, sc.plant))
     return ExportFunctions(
         model=model,
-        controller_step=_dense_renamed(controller_step_function(sc.controller, veh, k), f"{model}_controller_step"),
-        plant_step=_dense_renamed(plant_step_function(veh, sc.controller.h, sc.plant), f"{model}_plant_step"),
+        controller_step=_dense_renamed(ctrl, f"{model}_controller_step"),
+        plant_step=_dense_renamed(plant, f"{model}_plant_step"),
         closed_loop_step=_dense_renamed(cl.step, f"{model}_closed_loop_step"),
         closed_loop=cl)
 
