@@ -185,13 +185,9 @@ def classify_case(metrics: dict[str, Any], poor_threshold_m: float = POOR_THRESH
 
 def run_case(scenario_dict: dict[str, Any], controller: str, engine: str) -> dict[str, Any]:
     """Worker: build and run one case from plain data; returns the metrics subset."""
-    from ..commands.simulate import resolve_engine
-    from ..simulate import ENGINES, simulate
+    from .runner import run
     sc, variant = controller_scenario(Scenario.from_dict(scenario_dict), controller)
-    eng = resolve_engine(engine)
-    if eng not in ENGINES:  # generated-C engine announced but simulate() does not run it yet
-        eng = "vm"
-    res = simulate(sc, variant, engine=eng)
+    res = run(sc, variant, engine)
     m = res.metrics()
     out = {k: m.get(k) for k in METRIC_KEYS}
     out["engine"] = res.meta.get("engine")
@@ -232,11 +228,15 @@ class SweepRun:
 
 
 def run_sweep(base: Scenario, plan: SweepPlan, out: str | Path, *, jobs: int | None = None,
-              engine: str = "auto", progress: Callable[[int, int], None] | None = None,
+              engine: str = "vm", progress: Callable[[int, int], None] | None = None,
               stop_after: int | None = None) -> SweepRun:
     """Run every case of ``plan`` not yet stored in ``out/cases``; return all its records.
 
     jobs: worker processes (default os.cpu_count(); 1 runs in this process).
+    engine: "vm" (default), or "auto"/"c" through commands.simulate.resolve_engine.  The VM is the
+    default because every cell of a sweep is a different closed loop (h, D_max, variant): the
+    generated-C engine compiles once per cell, measured 20-28 s per compile against 0.1-2 s per
+    VM run, so it only pays when a cell is re-run many times.
     stop_after: stop (as an interruption would) after this many newly computed cases -- used by
     the resume test; the finished cases stay on disk.
     """
