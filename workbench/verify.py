@@ -365,13 +365,20 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, sx, f.call(sx), f.name_in(), f.name_out())
 
 
+def build_deltaq_library(root=None, vehicle: VehicleParams | None = None):
+    """The compiled library of :func:`codegen_functions` (``uuvwb_deltaq``; content-hash cached).
+    Returns (functions, BuiltLibrary)."""
+    from .codegen import build_library
+    funcs = codegen_functions(vehicle)
+    return funcs, build_library(funcs, "uuvwb_deltaq", key_data={"design_seed": 4}, root=root)
+
+
 def compare_codegen(points: int = 8, seed: int = 5, root=None, vehicle: VehicleParams | None = None) -> dict[str, Any]:
     """Generate, compile (strict flags; cached by content hash) and load the automatic Functions;
     compare every output with the CasADi VM at random points with errors and noise."""
-    from .codegen import STRICT_FLAGS, build_library
+    from .codegen import STRICT_FLAGS
     vehicle = vehicle or vehicle_preset("bluerov2_heavy")
-    funcs = codegen_functions(vehicle)
-    lib = build_library(funcs, "uuvwb_deltaq", key_data={"vehicle": repr(vehicle), "seed": 4}, root=root)
+    funcs, lib = build_deltaq_library(root, vehicle)
     rng = np.random.default_rng(seed)
     worst_rel, worst_abs = 0.0, 0.0
     for f in funcs:

@@ -24,18 +24,18 @@ def run(args) -> int:
     from ..codegen import STRICT_FLAGS, build_library, cache_root
     from ..export import export_functions
     from ..scenario import load_scenario
-    from ..verify import codegen_functions
+    from ..verify import build_deltaq_library
     sc = load_scenario(args.scenario)
     root = cache_root(args.out)
-    libs = [("uuvwb_deltaq", codegen_functions(), {"seed": 4})]
     fx = export_functions(sc)
-    libs.append((f"uuvwb_{sc.name.replace('-', '_')}", [fx.controller_step, fx.plant_step, fx.closed_loop_step],
-                 {"scenario": sc.to_dict()}))
+    builds = [lambda: build_deltaq_library(root)[1],
+              lambda: build_library([fx.controller_step, fx.plant_step, fx.closed_loop_step], f"uuvwb_{fx.model}",
+                                    key_data={"scenario": sc.to_dict()}, root=root)]
     report = []
-    for name, funcs, key in libs:
+    for build in builds:
         t0 = time.perf_counter()
-        lib = build_library(funcs, name, key_data=key, root=root)
-        report.append({"library": name, "folder": str(lib.folder), "functions": list(lib.functions),
+        lib = build()
+        report.append({"library": lib.name, "folder": str(lib.folder), "functions": list(lib.functions),
                        "cache_hit": lib.cache_hit, "generate_s": lib.generate_s, "compile_s": lib.compile_s,
                        "load_s": lib.load_s, "total_s": time.perf_counter() - t0})
     out = {"root": str(root), "flags": list(lib.flags), "strict_flags": list(STRICT_FLAGS),
