@@ -1,14 +1,19 @@
 """Run a closed loop and collect a :class:`SimulationResult`.
 
-Engines: ``vm`` iterates the per-sample Function with ``mapaccum`` in the CasADi VM, in chunks
-so that a diverged run stops early; ``loop`` is the plain per-step Python path kept only as a
-debug/reference path (tests check both agree to 1e-10).
+Engines: ``c`` runs the code-generated, compiled chunk of ``CHUNK`` samples (``mapaccum`` of the
+per-sample Function, see :mod:`workbench.fast`); ``vm`` evaluates the same chunk in the CasADi
+VM; both go chunk by chunk so that a diverged run stops early.  ``loop`` is the plain per-step
+Python path kept only as a debug/reference path.  Tests check all three agree to 1e-10.
+``auto`` picks ``c`` when a C compiler works, else ``vm`` (one warning).
+:func:`simulate_batch` runs many scenarios that share one closed-loop Function at once with
+``map(n, "thread")`` over the chunk.
 """
 
 from __future__ import annotations
 
+import os
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -17,7 +22,7 @@ from .results import SimulationResult, versions
 from .sampling import SampleSequences
 from .specs import Scenario
 
-ENGINES = ("vm", "loop")
+ENGINES = ("c", "vm", "loop")
 CHUNK = 200
 
 
@@ -47,20 +52,38 @@ def _collect(cl: ClosedLoop, out: np.ndarray, seq: SampleSequences, variant: str
                             dropped=dropped, meta=meta)
 
 
+def resolve(engine: str) -> str:
+    """``auto`` -> the best available engine; anything else is checked against ENGINES."""
+    if engine == "auto":
+        from .fast import best_engine
+        return best_engine()
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES} or 'auto', got {engine!r}")
+    return engine
+
+
+def _padded(U: np.ndarray, a: int, chunk: int) -> tuple[np.ndarray, int]:
+    """Columns a..a+chunk of U, the last column repeated when the horizon ends inside the chunk."""
+    Uc = U[:, a:a + chunk]
+    pad = chunk - Uc.shape[1]
+    if pad:
+        Uc = np.hstack([Uc, np.repeat(Uc[:, -1:], pad, axis=1)])
+    return Uc, pad
+
+
 def run_closed_loop(cl: ClosedLoop, *, engine: str = "vm", variant: str = "default",
                     seq: SampleSequences | None = None,
                     progress: Callable[[int, int], None] | None = None) -> SimulationResult:
     """Simulate ``cl`` over its scenario's horizon.  ``seq`` overrides the seeded draws."""
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    engine = resolve(engine)
     seq = cl.sequences() if seq is None else seq
     U = cl.inputs(seq)
     z = cl.initial_state(seq)
     steps = U.shape[1]
-    t0 = time.perf_counter()
     outs = []
     dead_off = cl.layout.offsets["dead"][0]
     if engine == "loop":
+        t0 = time.perf_counter()
         for n in range(steps):
             z_next, o = cl.step(z, U[:, n])
             z = np.array(z_next).ravel()
@@ -70,26 +93,76 @@ def run_closed_loop(cl: ClosedLoop, *, engine: str = "vm", variant: str = "defau
             if z[dead_off] > 0:
                 break
     else:
+        from .fast import chunk_evaluator
         chunk = min(CHUNK, steps)
-        F = cl.step.mapaccum("closed_loop", chunk)
+        dead_row = cl.output_slices["dead"].start
+        run = chunk_evaluator(cl, engine, chunk)   # compiling (or loading) is not run time
+        t0 = time.perf_counter()
         for a in range(0, steps, chunk):
-            Uc = U[:, a:a + chunk]
-            pad = chunk - Uc.shape[1]
-            if pad:
-                Uc = np.hstack([Uc, np.repeat(Uc[:, -1:], pad, axis=1)])
-            Z, O = F(z, Uc)
-            O = np.array(O)[:, :chunk - pad]
-            outs.append(O)
-            z = np.array(Z)[:, chunk - pad - 1]
+            Uc, pad = _padded(U, a, chunk)
+            z_end, O = run(z, Uc)
+            outs.append(O[:, :chunk - pad])
+            z = z_end
             if progress:
                 progress(min(a + chunk, steps), steps)
-            if z[dead_off] > 0:
+            if outs[-1][dead_row, -1] > 0:  # the state after the last real step is dead
                 break
     wall = time.perf_counter() - t0
     return _collect(cl, np.hstack(outs), seq, variant, engine, wall)
 
 
-def simulate(scenario: Scenario, variant: str = "default", *, engine: str = "vm",
+def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, engine: str = "auto",
+                   threads: int | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> list[SimulationResult]:
+    """Simulate many scenarios; those whose closed-loop Functions are identical (same vehicle,
+    design, D_max and horizon; seeds, delay draws, noise and initial state may differ) run
+    together as ``map(n, "thread", threads)`` over the chunk, chunk by chunk until every run of
+    the group has stopped.  Results come back in the order of ``scenarios``, each equal to
+    :func:`simulate` of that scenario.  ``threads`` defaults to ``os.cpu_count()``."""
+    engine = resolve(engine)
+    threads = (os.cpu_count() or 1) if threads is None else int(threads)
+    cls = [build_closed_loop(apply_controller_variant(sc, variant)) for sc in scenarios]
+    if engine == "loop":
+        return [run_closed_loop(cl, engine="loop", variant=variant) for cl in cls]
+    from .fast import batch_evaluator
+    groups: dict[tuple, list[int]] = {}
+    for i, cl in enumerate(cls):
+        groups.setdefault((cl.scenario.steps, cl.step.serialize()), []).append(i)
+    results: list[SimulationResult | None] = [None] * len(cls)
+    done = 0
+    for (steps, _), idx in groups.items():
+        cl0 = cls[idx[0]]
+        chunk, n = min(CHUNK, steps), len(idx)
+        run = batch_evaluator(cl0, n, engine, threads, chunk)
+        seqs = [cls[i].sequences() for i in idx]
+        Us = [cls[i].inputs(s) for i, s in zip(idx, seqs)]
+        Z = np.stack([cls[i].initial_state(s) for i, s in zip(idx, seqs)], axis=1)
+        dead_row = cl0.output_slices["dead"].start
+        outs: list[list[np.ndarray]] = [[] for _ in idx]
+        alive = np.ones(n, dtype=bool)
+        t0 = time.perf_counter()
+        for a in range(0, steps, chunk):
+            parts = [_padded(U, a, chunk) for U in Us]
+            pad = parts[0][1]
+            Z, O = run(Z, np.hstack([p[0] for p in parts]))
+            for k in range(n):
+                if alive[k]:
+                    Ok = O[:, k * chunk:(k + 1) * chunk - pad]
+                    outs[k].append(Ok)
+                    if Ok[dead_row, -1] > 0:
+                        alive[k] = False
+            if not alive.any():
+                break
+        wall = (time.perf_counter() - t0) / n
+        for k, i in enumerate(idx):
+            results[i] = _collect(cls[i], np.hstack(outs[k]), seqs[k], variant, engine, wall)
+        done += n
+        if progress:
+            progress(done, len(cls))
+    return results  # type: ignore[return-value]
+
+
+def simulate(scenario: Scenario, variant: str = "default", *, engine: str = "auto",
              progress: Callable[[int, int], None] | None = None) -> SimulationResult:
     """Build the closed loop for ``scenario`` with the controller ``variant`` and run it."""
     cl = build_closed_loop(apply_controller_variant(scenario, variant))

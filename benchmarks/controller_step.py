@@ -1,0 +1,199 @@
+"""Standalone C benchmark of one generated CasADi Function (default: the exported controller step).
+
+The Function is generated with ``workbench.codegen.generate_sources``; a small C ``main`` with
+fixed-size static work arrays (no malloc anywhere: the generated code allocates nothing and the
+harness uses only static storage) sets the inputs, calls the function ``calls`` times and prints
+the median and spread of the nanoseconds per call over several repeats, plus a checksum that is
+compared with the CasADi VM.
+
+    python benchmarks/controller_step.py [--calls 200000] [--delay 3] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:
+    sys.path.insert(0, str(HERE.parent))
+
+from workbench import codegen  # noqa: E402
+
+MAIN_C = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "{name}.h"
+
+#define SZ_ARG {sz_arg}
+#define SZ_RES {sz_res}
+#define SZ_IW {sz_iw}
+#define SZ_W {sz_w}
+#define CALLS {calls}L
+#define REPEATS {repeats}
+
+{inputs}
+{outputs}
+static const casadi_real* arg[SZ_ARG + 1];
+static casadi_real* res[SZ_RES + 1];
+static casadi_int iw[SZ_IW + 1];
+static casadi_real w[SZ_W + 1];
+
+static double now_ns(void) {{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec;
+}}
+
+static int cmp(const void* a, const void* b) {{
+  double x = *(const double*)a, y = *(const double*)b;
+  return (x > y) - (x < y);
+}}
+
+int main(void) {{
+  double t[REPEATS], sum = 0;
+  long k;
+  int r, i;
+{bind}
+  for (r = 0; r < REPEATS; ++r) {{
+    double t0 = now_ns();
+    for (k = 0; k < CALLS; ++k) {{
+      if ({fname}(arg, res, iw, w, 0)) return 1;
+    }}
+    t[r] = (now_ns() - t0) / (double)CALLS;
+  }}
+{checksum}
+  qsort(t, REPEATS, sizeof(double), cmp);
+  printf("%.17g %.6f %.6f %.6f\n", sum, t[REPEATS / 2], t[0], t[REPEATS - 1]);
+  return 0;
+}}
+"""
+
+
+def _c_array(name: str, values: np.ndarray) -> str:
+    vals = ", ".join(repr(float(v)) for v in values) or "0"
+    return f"static casadi_real {name}[{max(values.size, 1)}] = {{{vals}}};"
+
+
+def write_harness(f: ca.Function, inputs: list[np.ndarray], folder: Path, calls: int, repeats: int) -> Path:
+    """Write ``<name>.c/.h`` for ``f`` and ``main.c`` calling it with ``inputs`` (dense, column-major)."""
+    name = f"{f.name()}_bench"
+    codegen.generate_sources([f], name, folder)
+    ins, outs, bind, chk = [], [], [], []
+    for i in range(f.n_in()):
+        v = np.asarray(inputs[i], dtype=float).reshape(f.size_in(i), order="F").ravel(order="F")
+        ins.append(_c_array(f"in{i}", v))
+        bind.append(f"  arg[{i}] = in{i};")
+    for i in range(f.n_out()):
+        outs.append(f"static casadi_real out{i}[{max(f.nnz_out(i), 1)}];")
+        bind.append(f"  res[{i}] = out{i};")
+        chk.append(f"  for (i = 0; i < {f.nnz_out(i)}; ++i) sum += out{i}[i] * (1.0 + 1e-3 * i);")
+    main = MAIN_C.format(name=name, fname=f.name(), sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=f.sz_iw(),
+                         sz_w=f.sz_w(), calls=calls, repeats=repeats, inputs="\n".join(ins),
+                         outputs="\n".join(outs), bind="\n".join(bind), checksum="\n".join(chk))
+    (folder / "main.c").write_text(main)
+    return folder / "main.c"
+
+
+def vm_checksum(f: ca.Function, inputs: list[np.ndarray]) -> float:
+    res = f(*inputs)
+    res = res if isinstance(res, (list, tuple)) else [res]
+    s = 0.0
+    for r in res:
+        v = np.array(ca.DM(r)).ravel(order="F")  # dense column-major, matches the C output buffers
+        s += float(np.sum(v * (1.0 + 1e-3 * np.arange(v.size))))
+    return s
+
+
+def run_c_benchmark(f: ca.Function, inputs: list[np.ndarray], *, calls: int = 200_000, repeats: int = 7,
+                    flags: tuple[str, ...] | None = None, folder: Path | None = None) -> dict:
+    """Compile and run the standalone harness; ns per call (median, min, max) and the checksum check."""
+    cc = codegen.find_compiler()
+    if cc is None:
+        raise codegen.CompilerUnavailable("no C compiler")
+    flags = tuple(codegen.OPT_FLAGS if flags is None else flags)
+    flags = tuple(fl for fl in flags if fl not in ("-fPIC", "-fno-semantic-interposition"))
+    folder = Path(tempfile.mkdtemp(prefix="uuvwb-cbench-")) if folder is None else folder
+    folder.mkdir(parents=True, exist_ok=True)
+    main = write_harness(f, inputs, folder, calls, repeats)
+    exe = folder / "bench"
+    cmd = [cc, *codegen.STRICT_FLAGS, *flags, str(main), str(folder / f"{f.name()}_bench.c"), "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode:
+        raise RuntimeError(f"harness build failed ({' '.join(cmd)}):\n{proc.stderr[-3000:]}")
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
+    checksum, med, lo, hi = (float(v) for v in out)
+    ref = vm_checksum(f, inputs)
+    return {"function": f.name(), "calls": calls, "repeats": repeats, "flags": list(flags),
+            "ns_median": med, "ns_min": lo, "ns_max": hi, "checksum_c": checksum, "checksum_vm": ref,
+            "matches_vm": bool(abs(checksum - ref) <= 1e-9 * max(1.0, abs(ref))),
+            "sz_w": int(f.sz_w()), "sz_iw": int(f.sz_iw()), "folder": str(folder)}
+
+
+def controller_inputs_at(cl, n_target_age: int = 3, start: int = 150) -> tuple[ca.Function, list[np.ndarray], int]:
+    """The controller_step Function of ``cl`` and its inputs at the first step >= ``start`` of a VM
+    run whose sample age (predictor steps with d_a = 0) equals ``n_target_age``; checked against the
+    tau the closed loop computed there."""
+    ctrl = next(g for g in cl.step.find_functions() if g.name() == "controller_step")
+    lay, sl = cl.layout, cl.output_slices
+    U = cl.inputs()
+    z0 = cl.initial_state()
+    Z, O = cl.step.mapaccum("cl_probe", U.shape[1])(z0, U)
+    Z, O = np.array(Z), np.array(O)
+    ages = O[sl["age"]][0]
+    N_steps = O[sl["diag"]][4]
+    cand = [n for n in range(start, U.shape[1]) if N_steps[n] == n_target_age and O[sl["new_sample"]][0][n] > 0]
+    if not cand:
+        cand = [n for n in range(start, U.shape[1]) if N_steps[n] == n_target_age]
+    n = cand[0]
+    z = z0 if n == 0 else Z[:, n - 1]
+    P = {name: lay.get(z, name) for name, _ in lay.blocks}
+    u = U[:, n]
+    age = int(ages[n])
+    ref_now = u[0:12]
+    refs = np.hstack([ref_now[:, None], P["ref_hist"]])
+    args = [np.array([[float(n)]]), O[sl["y"], n][:, None], np.array([[float(age)]]),
+            np.array([[O[sl["new_sample"], n][0]]]), P["tau_hist"], P["xhat_hist"], P["nd_hist"],
+            refs[:, age][:, None], u[12:24][:, None], u[24:36][:, None], P["U"], P["rho"]]
+    tau = np.array(ctrl(*args)[0]).ravel()
+    if not np.allclose(tau, O[sl["tau"], n], rtol=0, atol=1e-12):
+        raise AssertionError("controller inputs reconstructed from the closed loop do not reproduce its tau")
+    return ctrl, args, n
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper-case-study")
+    ap.add_argument("--calls", type=int, default=200_000)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--delay", type=int, default=3, help="predictor steps d of the benchmarked sample")
+    ap.add_argument("--flags", default=None, help="optimisation flags (default: workbench.codegen.OPT_FLAGS)")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    from workbench.closed_loop import build_closed_loop
+    from workbench.scenario import load_scenario
+    cl = build_closed_loop(load_scenario(a.scenario))
+    f, args, n = controller_inputs_at(cl, a.delay)
+    r = run_c_benchmark(f, args, calls=a.calls, repeats=a.repeats,
+                        flags=tuple(a.flags.split()) if a.flags else None)
+    r.update({"step": n, "d": a.delay})
+    if a.json:
+        print(json.dumps(r))
+    else:
+        print(f"{r['function']} at step {n} (d = {a.delay}): {r['ns_median']:.0f} ns/call median "
+              f"[{r['ns_min']:.0f}, {r['ns_max']:.0f}] over {a.repeats} x {a.calls} calls, flags {' '.join(r['flags'])}; "
+              f"static work {r['sz_w']} doubles, no heap; checksum matches VM: {r['matches_vm']}")
+    return 0 if r["matches_vm"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""The generated-C engine: the closed loop at compiled speed (issue 7).
+
+The per-sample Function ``closed_loop_step`` is iterated with ``mapaccum`` over a chunk of
+``CHUNK`` samples and wrapped as ``closed_loop_chunk(z0, U) -> (z_end, out)`` (only the last
+state leaves the chunk, every step's outputs do).  That chunk is code-generated, compiled and
+loaded through the content-hashed cache of :mod:`workbench.codegen`; ``map(n, "thread")`` of the
+loaded chunk runs many scenarios at once.  Evaluation goes through ``Function.buffer()`` so no
+numpy <-> DM conversion happens per chunk.
+
+Divergence and NaN detection stay inside the compiled code (the default flags keep IEEE
+semantics: no ``-ffinite-math-only``), so the C and VM engines stop at the same sample.
+When no C compiler works, :func:`best_engine` answers ``"vm"`` with one warning.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import warnings
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from . import codegen
+from .closed_loop import ClosedLoop
+
+CHUNK = 200
+_lock = threading.Lock()
+_loaded: dict[str, "CompiledChunk"] = {}
+_engine_checked: str | None = None
+
+
+class CompilerFallbackWarning(UserWarning):
+    """No C compiler: the workbench falls back to the CasADi VM (slower, same results)."""
+
+
+def best_engine() -> str:
+    """``"c"`` when a C compiler works, else ``"vm"`` (warning once per process).
+
+    ``$UUVWB_ENGINE`` (c, vm or loop) overrides the choice."""
+    global _engine_checked
+    forced = os.environ.get("UUVWB_ENGINE", "").strip().lower()
+    if forced in ("c", "vm", "loop"):
+        return forced
+    if _engine_checked is None:
+        _engine_checked = "c" if codegen.compiler_available() else "vm"
+        if _engine_checked == "vm":
+            warnings.warn("no working C compiler ($CC, gcc or cc): simulating in the CasADi VM "
+                          "(same results, about 10x slower)", CompilerFallbackWarning, stacklevel=2)
+    return _engine_checked
+
+
+def chunk_function(cl: ClosedLoop, chunk: int = CHUNK) -> ca.Function:
+    """``closed_loop_chunk(z0[nz], U[50 x chunk]) -> (z_end[nz], out[n_out x chunk])``:
+    ``chunk`` samples of the closed loop through ``mapaccum``, keeping only the last state."""
+    # base = chunk: one level of unrolling; the default base 10 nests the accumulation and copies
+    # every state 3-4 times more (measured 13.4 -> 11.4 us a sample)
+    acc = cl.step.mapaccum("closed_loop_acc", chunk, 1, {"base": chunk})
+    z0 = ca.MX.sym("z0", cl.step.size1_in(0))
+    U = ca.MX.sym("U", cl.step.size1_in(1), chunk)
+    Z, O = acc(z0, U)
+    return ca.Function("closed_loop_chunk", [z0, U], [Z[:, chunk - 1], O], ["z0", "U"], ["z_end", "out"])
+
+
+class BufferedCall:
+    """Zero-copy evaluation of a Function with 2 dense inputs and 2 dense outputs via
+    ``Function.buffer()``.  The numpy arrays are owned here (the buffer points into them)."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self._buf, self._trigger = f.buffer()
+        # row-major (cols, rows) arrays have the memory layout of column-major (rows, cols)
+        self.args = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
+        self.res = [np.zeros((f.size2_out(i), f.size1_out(i))) for i in range(f.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """Inputs as (rows, cols) arrays; outputs as (rows, cols) views (copy before reuse)."""
+        for dst, a in zip(self.args, args):
+            dst[...] = np.asarray(a, dtype=float).reshape(dst.shape[::-1], order="F").T
+        self._trigger()
+        return [r.T for r in self.res]
+
+
+@dataclass
+class CompiledChunk:
+    """A loaded library holding ``closed_loop_chunk`` for one closed-loop Function."""
+
+    chunk: int
+    function: ca.Function           # the external (compiled) chunk
+    library: codegen.BuiltLibrary
+
+    def mapped(self, n: int, threads: int | None) -> ca.Function:
+        """The chunk over ``n`` scenarios: ``map(n, "thread", threads)`` (serial when threads <= 1)."""
+        if threads is None or threads <= 1:
+            return self.function.map(n, "serial")
+        return self.function.map(n, "thread", int(threads))
+
+
+def compile_chunk(cl: ClosedLoop, chunk: int = CHUNK, *, root=None,
+                  opt_flags: Sequence[str] = codegen.OPT_FLAGS) -> CompiledChunk:
+    """Generate, compile (or reuse from the cache) and load the chunk of ``cl``.
+
+    Raises :class:`workbench.codegen.CompilerUnavailable` without a compiler."""
+    f = chunk_function(cl, chunk)
+    # the serialised Function (hashed by codegen) fixes the code; the scenario's seeds, delays and
+    # initial state are run-time data, so every Monte-Carlo case shares one library
+    key_data = {"what": "closed_loop_chunk", "chunk": chunk}
+    mem_key = hashlib.sha256(f.serialize().encode()).hexdigest() + repr((tuple(opt_flags), str(root)))
+    with _lock:
+        hit = _loaded.get(mem_key)
+        if hit is None:
+            lib = codegen.build_library([f], "uuvwb_closed_loop", key_data=key_data, root=root, opt_flags=opt_flags)
+            hit = _loaded[mem_key] = CompiledChunk(chunk=chunk, function=lib["closed_loop_chunk"], library=lib)
+        return hit
+
+
+def chunk_evaluator(cl: ClosedLoop, engine: str, chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
+    """``(z0, Uc) -> (z_end, out)`` for one chunk in the given engine ("c" or "vm")."""
+    if engine == "c":
+        f = compile_chunk(cl, chunk).function
+    elif engine == "vm":
+        f = chunk_function(cl, chunk)
+    else:
+        raise ValueError(f"no chunk evaluator for engine {engine!r}")
+    call = BufferedCall(f)
+
+    def run(z0, Uc):
+        z_end, out = call(z0, Uc)
+        return z_end[:, 0].copy(), out.copy()
+    return run
+
+
+def batch_evaluator(cl: ClosedLoop, n: int, engine: str, threads: int | None,
+                    chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
+    """``(Z0[nz x n], U[50 x chunk*n]) -> (Z_end[nz x n], out[n_out x chunk*n])`` over ``n``
+    scenarios sharing ``cl.step``, through ``map(n, "thread", threads)``."""
+    if engine == "c":
+        base = compile_chunk(cl, chunk).function
+    elif engine == "vm":
+        base = chunk_function(cl, chunk)
+    else:
+        raise ValueError(f"no batch evaluator for engine {engine!r}")
+    f = base.map(n, "serial") if threads is None or threads <= 1 else base.map(n, "thread", int(threads))
+    call = BufferedCall(f)
+
+    def run(Z0, U):
+        z_end, out = call(Z0, U)
+        return z_end.copy(), out.copy()
+    return run
