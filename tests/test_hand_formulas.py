@@ -16,6 +16,10 @@ from workbench.verify import OUTCOMES, run_checks
 from workbench.vehicle import u_star
 
 EXPECTED = {
+    ('(27)', 'DeltaQ expanded (error-free, applied tau)', 'default'): 'disagrees as printed; corrected form agrees',
+    ('(27)', 'DeltaQ expanded (error-free, applied tau)', 'literal'): 'disagrees as printed; corrected form agrees',
+    ('(31)', 'f_DeltaQ1 with only eps_{v,n+1}', 'default'): 'disagrees as printed; corrected form agrees',
+    ('(31)', 'f_DeltaQ1 with only eps_{v,n+1}', 'literal'): 'disagrees as printed; corrected form agrees',
     ('(32)', 'quadratic form at the applied tau_2', 'default'): 'disagrees as printed; corrected form agrees',
     ('(32)', 'quadratic form at the applied tau_2', 'literal'): 'disagrees as printed; corrected form agrees',
     ('(33)', 'a = 1/2 d2DeltaQ/dx2', 'any'): 'agrees',

@@ -267,6 +267,67 @@ def fallback_value_printed(bbar: np.ndarray, cbar: float, h: float) -> float:
     return cbar - bbar @ bbar / (4 * h**2)
 
 
+# ---------------------------------------------------------------- eq. (27)
+@lru_cache(maxsize=None)
+def _J_inv() -> ca.Function:
+    from .vehicle import J_inv_expr
+    eta = ca.SX.sym("eta", 6)
+    return ca.Function("J_inv", [eta], [J_inv_expr(eta)])
+
+
+def _tau1(P: Point, reading: str) -> np.ndarray:
+    """tau_1 of the reading (the controller's eq. (29) plus -r_n), for the expansions (27), (31)."""
+    s = P.nu_t if reading == "default" else P.nu
+    dw = P.w1 - P.w if reading == "default" else P.w1
+    return -P.r - P.Kv @ s - P.M_lower @ dw / P.h
+
+
+def dQ27_printed(P: Point, reading: str) -> float:
+    """eq. (27) as printed, error-free (epsilon = 0, J_{t_n} = J_n, J_{t_{n+1}} = J(eta_{n+1})):
+    ((I - h Kp) eta_n + h J nu~_n - h eta_r_dot + h Kp eta_r - eta_r1)^2 - (eta_n - eta_r)^2
+    + (nu_n + h M^{-1}(r_n + tau_n) + w_{n+1})^2 - (nu_n - J_{t_{n+1}}^{-1} eta_r_dot + J_{t_n}^{-1} Kp eta~_n)^2,
+    tau_n = tau_1 + tau_2."""
+    h, I = P.h, I6
+    eta1 = P.eta + h * P.J @ P.nu
+    J1inv = np.array(_J_inv()(eta1))
+    Jinv = np.array(_J_inv()(P.eta))
+    tau = _tau1(P, reading) + P.tau2
+    l1 = (I - h * P.Kp) @ P.eta + h * P.J @ P.nu_t - h * P.eta_r_dot + h * P.Kp @ P.eta_r - P.eta_r1
+    l3 = P.nu + h * P.Minv @ (P.r + tau) + P.w1
+    l4 = P.nu - J1inv @ P.eta_r_dot + Jinv @ P.Kp @ P.eta_t
+    return _sq(l1) - _sq(P.eta - P.eta_r) + _sq(l3) - _sq(l4)
+
+
+def dQ27_corrected(P: Point, reading: str) -> float:
+    """eq. (27) corrected: + h J_{t_n} J_n^{-1} eta_r_dot in the first square (the sign; then it is
+    eta~_{n+1}), p_n (the plant) for r_n in the third, J_{t_n}^{-1} for J_{t_{n+1}}^{-1} in the last
+    (which is then nu~_n)."""
+    h, I = P.h, I6
+    tau = _tau1(P, reading) + P.tau2
+    l1 = (I - h * P.Kp) @ P.eta + h * P.J @ P.nu_t + h * P.eta_r_dot + h * P.Kp @ P.eta_r - P.eta_r1
+    l3 = P.nu + h * P.Minv @ (P.p + tau) + P.w1
+    return _sq(l1) - _sq(P.eta - P.eta_r) + _sq(l3) - _sq(P.nu_t)
+
+
+# ---------------------------------------------------------------- eq. (31), one error at a time
+def f1_local_nu_printed(P: Point, eps: np.ndarray) -> float:
+    """eq. (31) as printed with only the local model error eps_{v,n+1} = eps non-zero (so
+    eps_eta = eps_v = eps_{eta,n+1} = 0 and Delta J_{n+1}^{-1} = 0):
+    eps^2 + 2((I - h M_lower^{-1} Kv) nu_n)^T eps + (h M_lower^{-1}(p - r))^T eps + 2 eps^T h M_lower^{-1} tau_2."""
+    h = P.h
+    return (_sq(eps) + 2 * ((I6 - h * P.Kbar) @ P.nu) @ eps + (h * P.Mlinv @ (P.p - P.r)) @ eps
+            + 2 * eps @ (h * P.Mlinv @ P.tau2))
+
+
+def f1_local_nu_corrected(P: Point, eps: np.ndarray, reading: str) -> float:
+    """eq. (31) corrected for eps_{v,n+1} alone: 2 nu~_{n+1}^T eps + eps^2 with
+    nu~_{n+1} = (I - h K_v*) s_n + e + h M^{-1} tau_2 (s_n, e of :func:`b_corrected`): the (p - r) cross term
+    carries a factor 2 and M^{-1}; the Kv and tau_2 terms carry M^{-1}, not M_lower^{-1}."""
+    s = P.nu_t if reading == "default" else P.nu
+    nut1 = (I6 - P.h * P.Kstar) @ s + _e_mismatch(P, reading) + P.h * P.Minv @ P.tau2
+    return 2 * nut1 @ eps + _sq(eps)
+
+
 # ---------------------------------------------------------------- eq. (32), (42)
 def quadratic_form_printed(a: float, b: np.ndarray, c: float, P: Point) -> float:
     """eq. (32) as printed: a (h M_lower^{-1} tau_2)^2 + b^T (h M_lower^{-1} tau_2) + c."""
@@ -302,6 +363,6 @@ def f2_corrected(b, bbar, c, cbar, xbar, P: Point, fallback: bool, reading: str 
     return P.h**2 * (_sq(x) - _sq(xbar)) + b @ x - bbar @ xbar + (c - cbar) + Pbar
 
 
-EQUATIONS = ("(32)", "(33)", "(34)", "(35)", "(36)", "(37)", "(38)", "(39)", "(40)", "(42)", "(44)",
+EQUATIONS = ("(27)", "(31)", "(32)", "(33)", "(34)", "(35)", "(36)", "(37)", "(38)", "(39)", "(40)", "(42)", "(44)",
              "(45)", "(60)", "(61)")
 __all__ = ["Point", "EQUATIONS", "N_REG"] + [n for n in dir() if n.endswith(("_printed", "_corrected"))]

@@ -172,6 +172,11 @@ class _Table:
 
 
 CORRECTIONS = {
+    "(27)": "first square: + h J_{t_n} J_n^{-1} eta_r_dot (printed with -; with + it is eta~_{t_{n+1}}); third: the plant's "
+            "p_n for r_n (h M^{-1}(p_n + tau_n)); last: J_{t_n}^{-1} eta_r_dot for J_{t_{n+1}}^{-1} eta_r_dot (it is nu~_{t_n})",
+    "(31)": "for eps_{v,n+1} alone f_DeltaQ1 = 2 nu~_{t_{n+1}}^T eps + eps^2, nu~_{t_{n+1}} = (I - h K_v*) s_n + h M^{-1}(p - r) "
+            "+ (I - M^{-1} M_lower) dw + h M^{-1} tau_2: the (p - r) cross term needs the factor 2, and M^{-1} (not "
+            "M_lower^{-1}) throughout; s_n = nu~_n in the default reading",
     "(32)": "the variable of a = h^2, b, c is x = M^{-1} tau_2, not h M_lower^{-1} tau_2: "
             "DeltaQ = D + h^2 (M^{-1} tau_2)^2 + b^T M^{-1} tau_2 + c",
     "(34)": "b = 2h[(I - h K_v*) s_n + h M^{-1}(p_n - r_n) + (I - M^{-1} M_lower) dw], s_n = nu~_n, dw = w_{n+1} - w_n "
@@ -219,6 +224,11 @@ def _run_setting(vehicle, label, design, M_lower, reading, pts, table: _Table, m
         return {nm: np.array(v) for nm, v in zip(F.name_out(), res)}
 
     T = evaluate("true", Minv @ tau2)
+    eps_nu = 1e-2 * np.random.default_rng(n).standard_normal((6, n))
+    saved = pts["eps1"]
+    pts["eps1"] = np.vstack([np.zeros((6, n)), eps_nu])
+    Te = evaluate("true", Minv @ tau2)
+    pts["eps1"] = saved
     Dd = evaluate("design", Mlinv @ tau2)
     P = [hf.Point(vehicle, h, np.asarray(des.Kp), np.asarray(des.Kv), M_lower, _col(pts["x_hat"], j),
                   _col(pts["ref_a"], j), _col(pts["ref_b"], j), _Ublock(pts["U"], j), _col(tau2, j)) for j in range(n)]
@@ -239,6 +249,11 @@ def _run_setting(vehicle, label, design, M_lower, reading, pts, table: _Table, m
         root_d = float(Dd["disc_line"][0, j]) > margin * 6 * scale_d
         fb_d = float(Dd["disc_line"][0, j]) < -margin * 6 * scale_d
         t = dict(reading=reading)
+        table.add("(27)", "DeltaQ expanded (error-free, applied tau)", reading, float(T["dQ"][0, j]),
+                  hf.dQ27_printed(pt, reading), hf.dQ27_corrected(pt, reading), correction=CORRECTIONS["(27)"])
+        table.add("(31)", "f_DeltaQ1 with only eps_{v,n+1}", reading, float(Te["dQ"][0, j] - T["dQ"][0, j]),
+                  hf.f1_local_nu_printed(pt, eps_nu[:, j]), hf.f1_local_nu_corrected(pt, eps_nu[:, j], reading),
+                  correction=CORRECTIONS["(31)"])
         table.add("(33)", "a = 1/2 d2DeltaQ/dx2", "any", a_t, hf.a_printed(pt))
         table.add("(37)", "a_bar (designed model)", "any", a_d, hf.a_printed(pt))
         table.add("(34)", "b", reading, b_t, hf.b_printed(pt), hf.b_corrected(pt, reading), correction=CORRECTIONS["(34)"])
