@@ -76,6 +76,14 @@ def test_harness_matches_python(exported, tmp_path):
             assert hm[k] == v, k
 
 
+def test_harness_default_case_beside_executable(exported, tmp_path):
+    """`DIR/harness` from another directory reads DIR/case.dat."""
+    out, _ = exported
+    proc = subprocess.run([str(out / "harness")], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["steps"] == 600
+
+
 def test_harness_rejects_foreign_case(exported, tmp_path):
     out, _ = exported
     bad = tmp_path / "bad.dat"

@@ -12,7 +12,7 @@ def register(sub) -> None:
                        description="Writes DIR/<model>.c/.h (casadi.CodeGenerator), DIR/<model>_api.h (documented "
                                    "argument order and sizes), DIR/main.c (harness printing the metrics of "
                                    "`uuvwb simulate --json`), DIR/case.dat, DIR/Makefile and DIR/README.md.  "
-                                   "Build and run: make -C DIR && DIR/harness DIR/case.dat")
+                                   "Build and run: make -C DIR && DIR/harness")
     p.add_argument("--scenario", default="paper-case-study", help="packaged name or TOML file")
     p.add_argument("--out", default=None, help="export folder (default: reports/export/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the manifest as JSON")
@@ -29,5 +29,5 @@ def run(args) -> int:
         print_json(manifest)
     else:
         print(f"wrote {out}/ ({', '.join(manifest['files'])})")
-        print(f"build and run: make -C {out} && {out}/harness {out}/case.dat")
+        print(f"build and run: make -C {out} && {out}/harness")
     return 0
