@@ -38,7 +38,7 @@ def test_interrupted_sweep_resumes_with_every_case_exactly_once(base, tmp_path):
     total = len(plan_cases(base, plan))
     assert total == 4
     first = run_sweep(base, plan, tmp_path, jobs=1, stop_after=2)     # "interrupted" after 2 cases
-    assert first.computed == 2 and len(first.records) == 2
+    assert first.computed == 2 and first.skipped == 0 and len(first.records) == 2
     files_before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cases").glob("*.json")}
     assert len(files_before) == 2
     second = run_sweep(base, plan, tmp_path, jobs=2)                    # restart, in parallel
@@ -51,7 +51,7 @@ def test_interrupted_sweep_resumes_with_every_case_exactly_once(base, tmp_path):
     for name, mt in files_before.items():
         assert (tmp_path / "cases" / name).stat().st_mtime_ns == mt
     third = run_sweep(base, plan, tmp_path, jobs=1)
-    assert third.computed == 0 and len(third.records) == total
+    assert third.computed == 0 and third.skipped == total and len(third.records) == total
 
 
 def test_classification_rules():

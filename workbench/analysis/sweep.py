@@ -121,11 +121,14 @@ class Case:
     delta_d: Any                      # amplitude, or "auto" = min(base amplitude, d_s0)
     seed: int
     scenario: dict[str, Any]          # full scenario dict (before the controller variant)
+    extra: dict[str, Any] = field(default_factory=dict)   # further factor levels (influence study)
 
     @property
     def key(self) -> dict[str, Any]:
-        return {"controller": self.controller, "h": self.h, "d": self.d, "noise_std": self.noise_std,
-                "m_lower": self.m_lower, "delta_d": self.delta_d, "seed": self.seed}
+        k = {"controller": self.controller, "h": self.h, "d": self.d, "noise_std": self.noise_std,
+             "m_lower": self.m_lower, "delta_d": self.delta_d, "seed": self.seed}
+        k.update(self.extra)
+        return k
 
     @property
     def case_id(self) -> str:
@@ -191,6 +194,7 @@ def run_case(scenario_dict: dict[str, Any], controller: str, engine: str) -> dic
     m = res.metrics()
     out = {k: m.get(k) for k in METRIC_KEYS}
     out["engine"] = res.meta.get("engine")
+    out["peak_pos_err_m"] = float(np.max(res.pos_err)) if len(res.pos_err) else None
     return out
 
 
@@ -220,7 +224,8 @@ def load_case_records(cases_dir: Path) -> dict[str, dict[str, Any]]:
 
 @dataclass
 class SweepRun:
-    """What ``run_sweep`` did: all records of the plan, and how many it computed now."""
+    """What ``run_sweep`` did: the records found for the plan (all of them unless stopped early),
+    how many cases it computed now and how many it reused from disk (``skipped``)."""
 
     records: list[dict[str, Any]]
     computed: int
@@ -231,6 +236,15 @@ def run_sweep(base: Scenario, plan: SweepPlan, out: str | Path, *, jobs: int | N
               engine: str = "vm", progress: Callable[[int, int], None] | None = None,
               stop_after: int | None = None) -> SweepRun:
     """Run every case of ``plan`` not yet stored in ``out/cases``; return all its records.
+    (See :func:`run_cases`.)"""
+    return run_cases(plan_cases(base, plan), out, jobs=jobs, engine=engine, progress=progress,
+                     stop_after=stop_after)
+
+
+def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
+              engine: str = "vm", progress: Callable[[int, int], None] | None = None,
+              stop_after: int | None = None) -> SweepRun:
+    """Run every case not yet stored in ``out/cases``; return the records of all ``cases``.
 
     jobs: worker processes (default os.cpu_count(); 1 runs in this process).
     engine: "vm" (default), or "auto"/"c" through commands.simulate.resolve_engine.  The VM is the
@@ -243,12 +257,12 @@ def run_sweep(base: Scenario, plan: SweepPlan, out: str | Path, *, jobs: int | N
     out = Path(out)
     cases_dir = out / "cases"
     cases_dir.mkdir(parents=True, exist_ok=True)
-    cases = plan_cases(base, plan)
     done = load_case_records(cases_dir)
-    todo = [c for c in cases if c.case_id not in done]
+    todo = list({c.case_id: c for c in cases if c.case_id not in done}.values())  # identical cases run once
     if stop_after is not None:
         todo = todo[:int(stop_after)]
-    total, n_done = len(cases), len(cases) - len([c for c in cases if c.case_id not in done])
+    total = len({c.case_id for c in cases})
+    n_done = total - len({c.case_id for c in cases if c.case_id not in done})
     if progress:
         progress(n_done, total)
     args = [(str(cases_dir / c.filename), c.case_id, c.key, c.scenario, c.controller, engine) for c in todo]
@@ -276,7 +290,7 @@ def run_sweep(base: Scenario, plan: SweepPlan, out: str | Path, *, jobs: int | N
                     f.cancel()
                 raise
     records = [done[c.case_id] for c in cases if c.case_id in done]
-    return SweepRun(records=records, computed=computed, skipped=len(cases) - len(todo))
+    return SweepRun(records=records, computed=computed, skipped=n_done)
 
 
 # ------------------------------------------------------------------ summary
