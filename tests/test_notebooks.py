@@ -11,7 +11,7 @@ NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
 def test_notebooks_exist():
-    assert len(NOTEBOOKS) >= 2, [p.name for p in NOTEBOOKS]
+    assert len(NOTEBOOKS) >= 5, [p.name for p in NOTEBOOKS]
 
 
 @pytest.mark.notebook
