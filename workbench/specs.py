@@ -77,7 +77,9 @@ class ControllerDesign(_Spec):
     alpha:        paper gain alpha_i (scalar or 15 values), used when gain = "paper"
     gamma_max, gamma_c: gamma(d) = min(gamma_max, gamma_c/(d+1)^2) for gain = "normalized"
     projection_radius: Frobenius radius of the ball around the initial U_i (0 = off), Section 7.2
-    leakage:      sigma-modification U <- U - leakage*(U - U_0) per step (0 = off)
+    leakage:      sigma-modification U <- U - leakage*(U - U_0) per step (0 = off); default 1e-3
+                  bounds the parameter drift under noise (issue 5, item 6: |U| 222 -> 29 after 1 h at
+                  noise std 0.05, tracking unchanged)
     root_sign:    sign of the square root in eq. (40): "plus", "minus" or "oppose-residual"
     initial_U:    "zero", "ustar" or a number s (s*U*)
     predictor:    False uses the delayed sample as if current (baseline)
@@ -95,7 +97,7 @@ class ControllerDesign(_Spec):
     gamma_max: float = 0.5
     gamma_c: float = 1.6
     projection_radius: float = 0.0
-    leakage: float = 0.0
+    leakage: float = 1e-3
     root_sign: str = "plus"
     initial_U: Any = "zero"
     predictor: bool = True

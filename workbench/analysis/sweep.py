@@ -35,7 +35,8 @@ from ..errors import SpecError
 from ..results import atomic_write_text
 from ..specs import Scenario
 
-# "paper-gain": the chapter's unmodified law, Gamma_i = alpha_i I (eq. (43)), otherwise the default.
+# "paper-gain": the chapter's unmodified law, Gamma_i = alpha_i I (eq. (43)) without leakage or
+# projection, otherwise the default design.
 SWEEP_CONTROLLERS = CONTROLLER_VARIANTS + ("paper-gain",)
 CLASSES = ("stable", "bounded-poor", "unstable")
 POOR_THRESHOLD_M = 0.1
@@ -47,8 +48,9 @@ CASE_VERSION = 1
 
 def controller_scenario(scenario: Scenario, controller: str) -> tuple[Scenario, str]:
     """(scenario, simulate-variant) for a sweep controller name."""
-    if controller == "paper-gain":
-        return scenario.replace(controller=scenario.controller.replace(gain="paper")), "default"
+    if controller == "paper-gain":  # the chapter's unmodified law: no leakage, no projection
+        return scenario.replace(controller=scenario.controller.replace(gain="paper", leakage=0.0,
+                                                                       projection_radius=0.0)), "default"
     if controller not in CONTROLLER_VARIANTS:
         raise SpecError("controller", f"unknown controller {controller!r} (valid: {', '.join(SWEEP_CONTROLLERS)})")
     return scenario, controller
