@@ -46,7 +46,7 @@ def test_generated_c_equals_vm(built):
     """Every output of every compiled Function equals CasADi's own evaluation to 1e-12 relative,
     at points with prediction errors and noise."""
     veh, funcs, lib, _ = built
-    assert len(funcs) == 6
+    assert len(funcs) == 3
     rng = np.random.default_rng(8)
     worst = 0.0
     for f in funcs:

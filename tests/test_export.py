@@ -60,7 +60,9 @@ def test_harness_matches_python(exported, tmp_path):
     assert proc.returncode == 0, proc.stderr
     hm = json.loads(proc.stdout)
     sc = load_scenario("paper-case-study")
-    res = simulate(sc)
+    # the per-step reference path of simulate (the VM mapaccum engine agrees with it to 1e-10, see
+    # the simulate tests, and costs seconds to set up): the same closed-loop Function, same inputs
+    res = simulate(sc, engine="loop")
     tr = trajectory_from_file(traj, export_functions(sc).closed_loop)
     assert tr["x"].shape == res.x.shape
     assert np.max(np.abs(tr["x"] - res.x)) <= 1e-9

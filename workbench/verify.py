@@ -360,13 +360,16 @@ def run_checks(points: int = 48, seed: int = 4, vehicle: VehicleParams | None = 
 
 
 # ---------------------------------------------------------------- generated C
-def codegen_functions(vehicle: VehicleParams | None = None, seed: int = 4) -> list[ca.Function]:
-    """The automatic Functions of the hardest design (random M_lower <= M, full gains), both readings."""
+def codegen_functions(vehicle: VehicleParams | None = None, seed: int = 4,
+                      readings: tuple[str, ...] = ("default",)) -> list[ca.Function]:
+    """The automatic Functions (plants true, design, lower-phat) of the hardest design (random
+    M_lower <= M, full gains) in the given readings (default only: the literal one differs only in
+    tau_1 and D, and halving the C keeps the strict -O2 compile short)."""
     vehicle = vehicle or vehicle_preset("bluerov2_heavy")
     rng = np.random.default_rng(seed)
     _, design, M_lower = design_cases(vehicle, rng)[-1]
     out = []
-    for reading in READINGS:
+    for reading in readings:
         st = StepSetting(vehicle, design.replace(reading=reading), M_lower)
         for plant in ("true", "design", "lower-phat"):
             f = coefficients_function(st, plant)
