@@ -45,6 +45,8 @@ EXPECTED = {
     ('(42)', 'f_DeltaQ2 (error-free, applied tau_2)', 'literal'): 'disagrees as printed; corrected form agrees',
     ('(42)', 'f_DeltaQ2, M_lower = M, root branch', 'default'): 'disagrees as printed; corrected form agrees',
     ('(42)', 'f_DeltaQ2, M_lower = M, root branch', 'literal'): 'disagrees as printed; corrected form agrees',
+    ('(44)', 'controller ideal gradient vs automatic', 'default'): 'agrees',
+    ('(44)', 'controller ideal gradient vs automatic', 'literal'): 'agrees',
     ('(44)', 'ideal gradient dDeltaQ/dU_i (15 matrices)', 'default'): 'disagrees as printed; corrected form agrees',
     ('(44)', 'ideal gradient dDeltaQ/dU_i (15 matrices)', 'literal'): 'disagrees as printed; corrected form agrees',
     ('(44)', 'ideal gradient, M_lower = M', 'default'): 'agrees',

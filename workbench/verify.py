@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from . import hand_formulas as hf
-from .controller import control_law_function, measured_gradient_function
+from .controller import control_law_function, ideal_gradient_function, measured_gradient_function
 from .deltaq import INPUT_NAMES, StepSetting, coefficients_function
 from .params import VehicleParams, vehicle_preset
 from .specs import ControllerDesign
@@ -236,6 +236,8 @@ def _run_setting(vehicle, label, design, M_lower, reading, pts, table: _Table, m
     Lw = evaluate("lower-phat", Mlinv @ tau2, p_true)
     meas = measured_gradient_function(des.replace(adaptation="measured"), k).map(n)
     G_meas = np.array(meas(Lw["x_next"], pts["ref_b"], pts["x_hat"], np.zeros((12, n)))[0])
+    ideal = ideal_gradient_function(des, k, vehicle).map(n)
+    G_ideal = np.array(ideal(pts["x_hat"], pts["ref_a"], pts["ref_b"], pts["U"], tau2)[0])
     same_M = bool(np.allclose(M_lower, vehicle.M, rtol=0, atol=0))
     note_ml = "" if same_M else "M_lower != M"
     for j, pt in enumerate(P):
@@ -282,6 +284,7 @@ def _run_setting(vehicle, label, design, M_lower, reading, pts, table: _Table, m
                       hf.fallback_value_printed(b_d, c_d, pt.h))
         table.add("(44)", "ideal gradient dDeltaQ/dU_i (15 matrices)", reading, g(T, "G"), hf.grad_ideal_printed(pt),
                   hf.grad_ideal_corrected(pt, reading), correction=CORRECTIONS["(44)"], note=note_ml)
+        table.add("(44)", "controller ideal gradient vs automatic", reading, g(T, "G"), G_ideal[:, N_PHI * j:N_PHI * (j + 1)])
         if same_M:
             table.add("(44)", "ideal gradient, M_lower = M", reading, g(T, "G"), hf.grad_ideal_printed(pt),
                       hf.grad_ideal_corrected(pt, reading), correction=CORRECTIONS["(44)"])
