@@ -12,7 +12,8 @@ import pytest
 
 from workbench.report import build_report
 
-EXPECTED_SECTIONS = ("model", "conditions", "case-study", "provenance")
+EXPECTED_SECTIONS = ("model", "conditions", "case-study", "prediction", "verification", "residual",
+                     "stability-map", "influence", "provenance")
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +40,7 @@ def test_html_is_self_contained_with_sections(report):
     for anchor in EXPECTED_SECTIONS:
         assert f"id='{anchor}'" in page
     imgs = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", page)
-    assert len(imgs) >= 3
+    assert len(imgs) >= 8
     for b in imgs:
         png = base64.b64decode(b)
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
