@@ -17,14 +17,15 @@ CLASS_COLORS = {"stable": "#3a9d3a", "bounded-poor": "#f0a030", "unstable": "#c8
 def heat_map_figure(cells: list[dict], controller: str, analytic_h_max: dict[str, float] | None = None):
     """Heat map of one controller: one panel per condition (noise, M_lower, delta-d), h on the x
     axis, d_s0 on the y axis, colour = cell class, text = stable seeds / seeds.  The empirical
-    boundary (largest stable d per h) is drawn as a step line and the analytic h_max of the
-    design conditions (55)-(57) as a dashed vertical line."""
+    boundary (largest d with every d' <= d stable, per h) is the black step line; the analytic
+    h_max of the design conditions (55)-(57) for the panel's M_lower is written in the title (it
+    lies beyond the grid's h range on the default vehicle; see the boundary figure)."""
     mine = [c for c in cells if c["controller"] == controller]
     conds = sorted({condition_label(c) for c in mine})
     n = max(len(conds), 1)
     ncol = min(n, 3)
     nrow = int(np.ceil(n / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol, 3.6 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol, 3.5 * nrow + 0.4), squeeze=False)
     cmap = ListedColormap([CLASS_COLORS[k] for k in CLASSES])
     for ax, cond in zip(axes.ravel(), conds):
         cc = [c for c in mine if condition_label(c) == cond]
@@ -40,51 +41,78 @@ def heat_map_figure(cells: list[dict], controller: str, analytic_h_max: dict[str
         ax.set_yticks(range(len(ds)), [str(d) for d in ds])
         ax.set_xlabel("h [s]")
         ax.set_ylabel("d_s0 [samples]  (T_d = d h)")
-        # boundary: largest d with every d' <= d stable, per h
         bx, by = [], []
-        for j, h in enumerate(hs):
+        for j in range(len(hs)):
             top = -0.5
-            for i, d in enumerate(ds):
+            for i in range(len(ds)):
                 if grid[i, j] != 0:
                     break
                 top = i + 0.5
             bx += [j - 0.5, j + 0.5]
             by += [top, top]
-        ax.plot(bx, by, "k-", lw=2, label="empirical boundary")
-        if analytic_h_max and cond.split(",")[1].strip() in analytic_h_max:
-            ha = analytic_h_max[cond.split(",")[1].strip()]
-            if np.isfinite(ha):
-                xpos = float(np.interp(ha, hs, range(len(hs)), left=-0.5, right=len(hs) - 0.5)) if len(hs) > 1 else 0
-                ax.axvline(xpos, color="k", ls="--", lw=1.2, label=f"analytic h_max = {ha:.3g} s")
-        ax.set_title(cond, fontsize=8)
-        ax.legend(fontsize=6, loc="upper right")
+        ax.plot(bx, by, "k-", lw=2)
+        title = cond
+        ml = cond.split(",")[1].strip()
+        if analytic_h_max and ml in analytic_h_max:
+            title += f"\nanalytic h_max (55)-(57) = {analytic_h_max[ml]:.3g} s"
+        ax.set_title(title, fontsize=8)
     for ax in axes.ravel()[len(conds):]:
         ax.axis("off")
-    fig.suptitle(f"stability map: {controller}  (green stable, orange bounded-poor, red unstable)")
+    fig.suptitle(f"stability map: {controller}  (green stable, orange bounded-poor, red unstable; "
+                 "black line: empirical boundary)", fontsize=10)
     fig.tight_layout()
     return fig
 
 
-def boundary_figure(h_max_rows: list[dict], analytic_h_max: float | None = None):
-    """Stability boundary h_max(T_d): per controller and condition, the largest stable h of each
-    delay plotted against T_d = d h_max, with the analytic h_max of (55)-(57) on the same axes."""
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    groups: dict[tuple, list] = {}
-    for r in h_max_rows:
-        if r["h_max"] is not None:
-            groups.setdefault((r["controller"], r["condition"]), []).append(r)
-    for (ctrl, cond), rows in sorted(groups.items()):
-        rows = sorted(rows, key=lambda r: r["d"])
-        ax.plot([r["h_max"] * r["d"] for r in rows], [r["h_max"] for r in rows], "o-", lw=1, ms=3,
-                label=f"{ctrl} ({cond})")
-    if analytic_h_max is not None and np.isfinite(analytic_h_max):
-        ax.axhline(analytic_h_max, color="k", ls="--", label=f"analytic h_max (55)-(57) = {analytic_h_max:.3g} s")
-    ax.set_xlabel("T_d = d h at the boundary [s]")
-    ax.set_ylabel("largest stable h [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, loc="best")
-    ax.set_title("stability boundary h_max(T_d)")
-    fig.tight_layout()
+def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | None = None):
+    """Stability boundary in the (h, T_d) plane, one panel per controller: for each condition the
+    largest stable dead time T_d,max(h) = d_max(h) h (d_max: every d' <= d stable), i.e. the
+    boundary h_max(T_d) read along the other axis, and the analytic h_max of (55)-(57) for each
+    M_lower as vertical dashed lines on the same axes."""
+    ctrls = list(dict.fromkeys(c["controller"] for c in cells))
+    ncol = min(len(ctrls), 3) or 1
+    nrow = int(np.ceil(len(ctrls) / ncol)) or 1
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow + 0.6), squeeze=False)
+    hmax_all = max(analytic_h_max.values()) if analytic_h_max else 0.0
+    for ax, ctrl in zip(axes.ravel(), ctrls):
+        mine = [c for c in cells if c["controller"] == ctrl]
+        for cond in sorted({condition_label(c) for c in mine}):
+            cc = [c for c in mine if condition_label(c) == cond]
+            hs = sorted({c["h"] for c in cc})
+            ys = []
+            for h in hs:
+                col = sorted((c for c in cc if c["h"] == h), key=lambda c: c["d"])
+                dmax = None
+                for c in col:
+                    if c["class"] != "stable":
+                        break
+                    dmax = c["d"]
+                ys.append(np.nan if dmax is None else dmax * h)
+            line, = ax.plot(hs, ys, "o-", lw=1, ms=3, label=cond)
+            dtop = max(c["d"] for c in cc)
+            cens = [(h, y) for h, y in zip(hs, ys) if np.isfinite(y) and abs(y - dtop * h) < 1e-12]
+            if cens:  # the whole grid column is stable: the boundary lies above the grid
+                ax.plot(*zip(*cens), "^", color=line.get_color(), ms=6)
+        if analytic_h_max:
+            for k, (ml, v) in enumerate(sorted(analytic_h_max.items())):
+                if np.isfinite(v):
+                    ax.axvline(v, color=f"C{k}", ls="--", lw=1, label=f"analytic h_max, {ml}: {v:.3g} s")
+        ax.set_xscale("log")
+        ax.set_xlim(left=min(c["h"] for c in cells) * 0.8, right=max(hmax_all, max(c["h"] for c in cells)) * 1.25)
+        ticks = sorted({c["h"] for c in cells} | {round(v, 3) for v in (analytic_h_max or {}).values() if np.isfinite(v)})
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.set_xlabel("h [s]")
+        ax.set_ylabel("largest stable T_d = d h [s]")
+        ax.set_title(ctrl, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(ctrls):]:
+        ax.axis("off")
+    handles, labels = axes.ravel()[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=6)
+    fig.suptitle("stability boundary: largest stable dead time per h (triangles: stable up to the largest d "
+                 "of the grid) and the analytic h_max", fontsize=10)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     return fig
 
 

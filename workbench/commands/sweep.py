@@ -82,8 +82,7 @@ def write_outputs(out: Path, base, plan: SweepPlan, records: list[dict], poor: f
     atomic_write_text(out / "sweep.json", json.dumps(jsonable(summary), indent=2) + "\n")
     for c in ctrls:
         save_figure(heat_map_figure(cells, c, analytic), out / f"map_{c}.png")
-    save_figure(boundary_figure(summary["h_max_of_T_d"], min(analytic.values()) if analytic else None),
-                out / "boundary.png")
+    save_figure(boundary_figure(cells, analytic), out / "boundary.png")
     return summary
 
 
