@@ -99,7 +99,7 @@ h1{border-bottom:2px solid #2a6;padding-bottom:.3em} h2{margin-top:2em;border-bo
 table{border-collapse:collapse;margin:.8em 0;font-size:.9em} th,td{border:1px solid #bbb;padding:.25em .6em;text-align:left;vertical-align:top} td.num{text-align:right;white-space:nowrap}
 th{background:#eef5ee}
 figure{margin:1em 0} figure img{max-width:100%;border:1px solid #ddd} figcaption{font-size:.9em;color:#555}
-pre{background:#f6f6f6;padding:.6em;overflow-x:auto;font-size:.85em} nav a{margin-right:.8em}
+pre{background:#f6f6f6;padding:.6em;white-space:pre-wrap;word-break:break-word;font-size:.85em} nav a{margin-right:.8em}
 .caption{font-style:italic;color:#444}
 """
 

@@ -42,11 +42,18 @@ def section_prediction(sc: Scenario, root: Path, data: Path, full: bool) -> Sect
     runs = study["runs"]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, key, lab in ((axes[0], "v", "velocity"), (axes[1], "eta", "position/attitude")):
-        meas = [r[f"max_eps_{key}"] for r in runs]
+        shown = [r for r in runs if r[f"max_eps_{key}"] > 0]   # d = 0 without noise: no error to bound
+        meas = np.array([r[f"max_eps_{key}"] for r in shown])
         for name, mk in zip(BOUND_NAMES, ("v", "s", "o")):
-            b = [max(r["bounds"][name][f"max_bound_{key}"], 1e-16) for r in runs]
-            ax.loglog(np.maximum(meas, 1e-16), b, mk, label=name, alpha=0.8)
-        lo, hi = 1e-8, 1e3
+            b = np.array([r["bounds"][name][f"max_bound_{key}"] for r in shown])
+            neg = b <= 0
+            ax.loglog(meas[~neg], b[~neg], mk, label=name, alpha=0.8)
+            if neg.any():   # a bound that is negative cannot hold: drawn on the lower edge
+                ax.loglog(meas[neg], np.full(neg.sum(), 1e-6), mk, mfc="none", alpha=0.8,
+                          label=f"{name} (negative: drawn at 1e-6)")
+        lo, hi = 1e-6, 1e4
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo / 2, hi)
         ax.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="bound = measured")
         ax.set_xlabel(f"max measured global error, {lab}")
         ax.set_ylabel("largest value of the bound")
@@ -92,11 +99,16 @@ def section_verification(root: Path, data: Path, full: bool) -> Section:
               "Comparison table (`uuvwb verify`)."),
         Para("Errata: the equation as printed, the outcome and the corrected form that agrees with the derivation."),
     ]
-    for c in errata:
-        blocks.append(Para(f"eq. {c['equation']} — {c['quantity']} ({c['reading']}): {c['outcome']}; printed max rel. "
-                           f"error {c['max_rel_err']:.3g}."))
-        if c.get("correction"):
-            blocks.append(Code(c["correction"]))
+    grouped: dict[tuple, list[dict]] = {}
+    for c in errata:   # one erratum per (equation, quantity, correction), readings merged
+        grouped.setdefault((c["equation"], c["quantity"], c["outcome"], c.get("correction", "")), []).append(c)
+    for (eq, qty, outcome, corr), cs in grouped.items():
+        readings = ", ".join(c["reading"] for c in cs)
+        worst = max(c["max_rel_err"] for c in cs)
+        blocks.append(Para(f"eq. {eq} — {qty} (reading: {readings}): {outcome}; printed form off by up to "
+                           f"{worst:.3g} (relative)."))
+        if corr:
+            blocks.append(Code(corr))
     if "error" in cg:
         blocks.append(Para(f"Generated C could not be checked here: {cg['error']}."))
     else:
