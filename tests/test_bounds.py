@@ -59,6 +59,13 @@ def test_perfect_euler_plant_has_zero_defect(case_study):
     assert ev["bounds"]["corrected"]["holds"]
 
 
-def test_cli_bounds(capsys):
+def test_cli_bounds(capsys, tmp_path):
     assert main(["bounds", "--h", "0.2", "--delay-steps", "2", "--noise", "0", "--duration", "10"]) == 0
     assert "corrected" in capsys.readouterr().out
+    assert main(["bounds", "--h", "0.2", "--delay-steps", "2", "--noise", "0", "--duration", "10", "--residual",
+                 "--json", "--out", str(tmp_path / "b.json")]) == 0
+    import json
+    out = json.loads(capsys.readouterr().out)
+    assert out["counts"]["corrected"]["holds"] == 1 and out["counts"]["printed"]["holds"] == 0
+    assert set(out["residual"]) == {"default", "fixed-ustar", "fixed-zero"}
+    assert json.loads((tmp_path / "b.json").read_text())["runs"][0]["d"] == 2

@@ -94,3 +94,28 @@ def test_cli_tiny_grid(base, tmp_path, capsys):
     assert (out / "map_fixed-zero.png").stat().st_size > 0 and (out / "boundary.png").exists()
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["computed_now"] == 0
+
+
+def test_item6_case_study_default_gain_learns_paper_gain_barely(base):
+    """paper-case-study: the default gain's max error during the manoeuvre is at most 1/5 of fixed
+    U = 0's; the paper's Gamma = alpha I is within 1 % of U = 0 (it barely learns)."""
+    from workbench.analysis.runner import run
+    from workbench.analysis.sweep import controller_scenario
+    fz = run(base, "fixed-zero").metrics()["max_pos_err_maneuver_m"]
+    dflt = run(base, "default").metrics()["max_pos_err_maneuver_m"]
+    sc, v = controller_scenario(base, "paper-gain")
+    paper = run(sc, v).metrics()["max_pos_err_maneuver_m"]
+    assert fz == pytest.approx(0.2861, abs=1e-3)
+    assert dflt <= fz / 5
+    assert dflt == pytest.approx(0.0310, abs=1e-3)
+    assert abs(paper / fz - 1) < 0.01
+
+
+@pytest.mark.slow
+def test_item6_standard_grid_default_stable_wherever_fixed_zero_is(base, tmp_path):
+    """Standard grid of issue 5 item 6 (h x d x M_lower x noise x 3 seeds)."""
+    plan = SweepPlan(h=(0.02, 0.05, 0.1, 0.2), delay_steps=(0, 1, 2, 3, 5, 8), seeds=3,
+                     controllers=("default", "fixed-zero"), noise_std=(0.0, 1e-2), m_lower=("M", 0.8, "M_RB"))
+    res = run_sweep(base, plan, tmp_path)
+    cmp = compare_with(summarise(res.records), "default")
+    assert cmp["cells"] == 144 and cmp["n_worse"] == 0, cmp["worse_cells"]

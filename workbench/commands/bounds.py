@@ -22,6 +22,9 @@ def register(sub) -> None:
     p.add_argument("--delay-steps", default="0,2,5")
     p.add_argument("--noise", default="0,1e-3,1e-2")
     p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--residual", action="store_true",
+                   help="also evaluate the residual set B_0* (51)-(54) along runs of the scenario for the default, "
+                        "fixed-ustar and fixed-zero controllers")
     p.add_argument("--out", default=None, help="also write the study as JSON to this file")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
@@ -31,6 +34,14 @@ def run(args) -> int:
     sc = load_scenario(args.scenario)
     out = bounds_study(sc, h_values=parse_list("--h", args.h), delay_steps=parse_list("--delay-steps", args.delay_steps, int),
                        noise_std=parse_list("--noise", args.noise), duration_s=args.duration)
+    if args.residual:
+        from ..analysis.residual import residual_along_run
+        from ..analysis.runner import run as run_case
+        out["residual"] = {}
+        for v in ("default", "fixed-ustar", "fixed-zero"):
+            r = residual_along_run(run_case(sc, v), sc)
+            r.pop("series")
+            out["residual"][v] = r
     if args.out:
         atomic_write_text(Path(args.out), json.dumps(jsonable(out), indent=2) + "\n")
     if args.json:
@@ -45,4 +56,10 @@ def run(args) -> int:
         k = r["constants"]
         print(f"  {r['h']:<5g} {r['d']:<2d} {r['noise_std']:<8g} {r['max_eps_v']:<11.3g} {r['max_eps_eta']:<13.3g} "
               f"{k['alpha_0']:<8.3g} {k['beta_0']:<7.3g} {k['kappa_v']:<8.3g} {k['kappa_eta']:.3g}")
+    if args.residual:
+        print("residual set B_0* (54) along the scenario (last 20 s):")
+        for v, r in out["residual"].items():
+            print(f"  {v:<12} radius {r['B0_radius']:.4g} (p95 {r['B0_radius_p95']:.4g}), ultimate error "
+                  f"{r['ultimate_error']}, Delta Q >= 0 in {100 * r['fraction_increase']:.0f}% of samples, "
+                  f"all inside B_0*: {r['increase_outside_B0'] == 0}")
     return 0
