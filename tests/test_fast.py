@@ -69,7 +69,7 @@ def test_nan_state_is_detected_in_compiled_code(short_case):
     z0[a + 7] = np.nan
     _, out = run(z0, cl.inputs()[:, :200])
     dead = out[cl.output_slices["dead"]][0]
-    assert np.all(dead == 1.0)
+    assert dead[0] == 1.0      # diverged at the first sample; the runners stop there
 
 
 @pytest.mark.gcc
@@ -123,3 +123,20 @@ def test_best_engine_prefers_c_and_honours_override(monkeypatch):
 def test_unknown_engine_is_rejected(short_case):
     with pytest.raises(ValueError, match="engine"):
         run_closed_loop(build_closed_loop(short_case), engine="gpu")
+
+
+def test_function_key_separates_what_is_compiled_from_run_time_data(short_case):
+    """Scenarios with equal function_key share the batch's closed loop: their Functions must be
+    identical; a compiled constant (a limit) must change the key."""
+    from workbench.simulate import function_key
+    sc = short_case
+    same = [sc.replace(noise=sc.noise.replace(seed=3, std=2e-3)), sc.replace(eta0=[0.0] * 6, duration_s=5.0),
+            sc.replace(delay=sc.delay.replace(pattern="none")),
+            sc.replace(reference=sc.reference.replace(delta=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))]
+    ref = build_closed_loop(sc).step.serialize()
+    for other in same:
+        assert function_key(other) == function_key(sc)
+        assert build_closed_loop(other).step.serialize() == ref
+    changed = sc.replace(limits=sc.limits.replace(max_pos_err_m=1.0))
+    assert function_key(changed) != function_key(sc)
+    assert build_closed_loop(changed).step.serialize() != ref

@@ -127,6 +127,10 @@ class ClosedLoop:
     constants: ControllerConstants
     layout: StateLayout
     step: ca.Function
+    # the same step without the freeze after a fault, for runners that stop at the first fault
+    # anyway (chunked mapaccum, workbench.fast): its outputs up to and including the first fault
+    # equal those of ``step``; the freeze (a select over all of z) costs about 20 % of a sample
+    run_step: ca.Function | None = None
 
     @property
     def output_slices(self) -> dict[str, slice]:
@@ -220,4 +224,5 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     out = ca.vertcat(x, tau, tau_applied, x_hat, y, age, new, diag,
                      ca.if_else(was_dead, P["dead"], code), *Ublocks, pos_err)
     step = ca.Function("closed_loop_step", [z, u], [z_next, out], ["z", "u"], ["z_next", "out"])
-    return ClosedLoop(scenario=sc, constants=k, layout=lay, step=step)
+    run_step = ca.Function("closed_loop_run_step", [z, u], [z_alive, out], ["z", "u"], ["z_next", "out"])
+    return ClosedLoop(scenario=sc, constants=k, layout=lay, step=step, run_step=run_step)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import threading
+import weakref
 import warnings
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -28,8 +29,13 @@ from . import codegen
 from .closed_loop import ClosedLoop
 
 CHUNK = 200
+# mapaccum unrolls into nested groups of ``base`` calls, and each level copies every state once
+# more; a flat group is cheapest to run but slow to build (base 200: 7 s, base 50: 0.2 s)
+CHUNK_BASE = 50
 _lock = threading.Lock()
-_loaded: dict[str, "CompiledChunk"] = {}
+_loaded: dict[tuple, "CompiledChunk"] = {}
+_vm_chunks: dict[tuple, ca.Function] = {}
+_step_keys: dict[int, tuple] = {}
 _engine_checked: str | None = None
 
 
@@ -56,11 +62,12 @@ def best_engine() -> str:
 def chunk_function(cl: ClosedLoop, chunk: int = CHUNK) -> ca.Function:
     """``closed_loop_chunk(z0[nz], U[50 x chunk]) -> (z_end[nz], out[n_out x chunk])``:
     ``chunk`` samples of the closed loop through ``mapaccum``, keeping only the last state."""
-    # base = chunk: one level of unrolling; the default base 10 nests the accumulation and copies
-    # every state 3-4 times more (measured 13.4 -> 11.4 us a sample)
-    acc = cl.step.mapaccum("closed_loop_acc", chunk, 1, {"base": chunk})
-    z0 = ca.MX.sym("z0", cl.step.size1_in(0))
-    U = ca.MX.sym("U", cl.step.size1_in(1), chunk)
+    # ``cl.run_step``: no freeze after a fault (the runners stop at the first fault and drop
+    # what follows), so a chunk does not pay a select over all of z every sample.
+    step = cl.run_step if cl.run_step is not None else cl.step
+    acc = step.mapaccum("closed_loop_acc", chunk, 1, {"base": CHUNK_BASE})
+    z0 = ca.MX.sym("z0", step.size1_in(0))
+    U = ca.MX.sym("U", step.size1_in(1), chunk)
     Z, O = acc(z0, U)
     return ca.Function("closed_loop_chunk", [z0, U], [Z[:, chunk - 1], O], ["z0", "U"], ["z_end", "out"])
 
@@ -103,33 +110,52 @@ class CompiledChunk:
         return self.function.map(n, "thread", int(threads))
 
 
+def _step_key(cl: ClosedLoop) -> str:
+    """Content hash of the per-sample Function a chunk is built from (memoised per ClosedLoop)."""
+    entry = _step_keys.get(id(cl))
+    if entry is not None and entry[0]() is cl:
+        return entry[1]
+    step = cl.run_step if cl.run_step is not None else cl.step
+    key = hashlib.sha256(step.serialize().encode()).hexdigest()
+    _step_keys[id(cl)] = (weakref.ref(cl), key)
+    return key
+
+
 def compile_chunk(cl: ClosedLoop, chunk: int = CHUNK, *, root=None,
                   opt_flags: Sequence[str] = codegen.OPT_FLAGS) -> CompiledChunk:
     """Generate, compile (or reuse from the cache) and load the chunk of ``cl``.
 
+    Loaded libraries are kept per process; on disk the codegen cache decides (content hash).
     Raises :class:`workbench.codegen.CompilerUnavailable` without a compiler."""
-    f = chunk_function(cl, chunk)
-    # the serialised Function (hashed by codegen) fixes the code; the scenario's seeds, delays and
-    # initial state are run-time data, so every Monte-Carlo case shares one library
-    key_data = {"what": "closed_loop_chunk", "chunk": chunk}
-    mem_key = hashlib.sha256(f.serialize().encode()).hexdigest() + repr((tuple(opt_flags), str(root)))
+    mem_key = (_step_key(cl), chunk, tuple(opt_flags), str(root))
     with _lock:
         hit = _loaded.get(mem_key)
         if hit is None:
+            f = chunk_function(cl, chunk)
+            # the serialised Function (hashed by codegen) fixes the code; seeds, delays and
+            # initial states are run-time data, so every Monte-Carlo case shares one library
+            key_data = {"what": "closed_loop_chunk", "chunk": chunk}
             lib = codegen.build_library([f], "uuvwb_closed_loop", key_data=key_data, root=root, opt_flags=opt_flags)
             hit = _loaded[mem_key] = CompiledChunk(chunk=chunk, function=lib["closed_loop_chunk"], library=lib)
         return hit
 
 
+def _chunk(cl: ClosedLoop, engine: str, chunk: int) -> ca.Function:
+    if engine == "c":
+        return compile_chunk(cl, chunk).function
+    if engine != "vm":
+        raise ValueError(f"no chunk evaluator for engine {engine!r}")
+    key = (_step_key(cl), chunk)
+    with _lock:
+        f = _vm_chunks.get(key)
+        if f is None:
+            f = _vm_chunks[key] = chunk_function(cl, chunk)
+        return f
+
+
 def chunk_evaluator(cl: ClosedLoop, engine: str, chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
     """``(z0, Uc) -> (z_end, out)`` for one chunk in the given engine ("c" or "vm")."""
-    if engine == "c":
-        f = compile_chunk(cl, chunk).function
-    elif engine == "vm":
-        f = chunk_function(cl, chunk)
-    else:
-        raise ValueError(f"no chunk evaluator for engine {engine!r}")
-    call = BufferedCall(f)
+    call = BufferedCall(_chunk(cl, engine, chunk))
 
     def run(z0, Uc):
         z_end, out = call(z0, Uc)
@@ -141,12 +167,7 @@ def batch_evaluator(cl: ClosedLoop, n: int, engine: str, threads: int | None,
                     chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
     """``(Z0[nz x n], U[50 x chunk*n]) -> (Z_end[nz x n], out[n_out x chunk*n])`` over ``n``
     scenarios sharing ``cl.step``, through ``map(n, "thread", threads)``."""
-    if engine == "c":
-        base = compile_chunk(cl, chunk).function
-    elif engine == "vm":
-        base = chunk_function(cl, chunk)
-    else:
-        raise ValueError(f"no batch evaluator for engine {engine!r}")
+    base = _chunk(cl, engine, chunk)
     f = base.map(n, "serial") if threads is None or threads <= 1 else base.map(n, "thread", int(threads))
     call = BufferedCall(f)
 

@@ -11,6 +11,8 @@ Python path kept only as a debug/reference path.  Tests check all three agree to
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import time
 from typing import Callable, Sequence
@@ -111,6 +113,15 @@ def run_closed_loop(cl: ClosedLoop, *, engine: str = "vm", variant: str = "defau
     return _collect(cl, np.hstack(outs), seq, variant, engine, wall)
 
 
+def function_key(scenario: Scenario) -> str:
+    """What the closed-loop Function is built from (build_closed_loop): vehicle, controller,
+    plant, limits, D_max and the actuator delay.  Scenarios with equal keys share one Function."""
+    sc = scenario
+    return json.dumps({"vehicle": sc.vehicle_params.to_dict(), "controller": sc.controller.to_dict(),
+                       "plant": sc.plant.to_dict(), "limits": sc.limits.to_dict(), "D_max": sc.delay.D_max,
+                       "d_a": sc.delay.actuator_steps}, sort_keys=True, default=str)
+
+
 def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, engine: str = "auto",
                    threads: int | None = None,
                    progress: Callable[[int, int], None] | None = None) -> list[SimulationResult]:
@@ -121,16 +132,24 @@ def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, e
     :func:`simulate` of that scenario.  ``threads`` defaults to ``os.cpu_count()``."""
     engine = resolve(engine)
     threads = (os.cpu_count() or 1) if threads is None else int(threads)
-    cls = [build_closed_loop(apply_controller_variant(sc, variant)) for sc in scenarios]
+    scs = [apply_controller_variant(sc, variant) for sc in scenarios]
     if engine == "loop":
-        return [run_closed_loop(cl, engine="loop", variant=variant) for cl in cls]
+        return [run_closed_loop(build_closed_loop(sc), engine="loop", variant=variant) for sc in scs]
     from .fast import batch_evaluator
+    # one closed loop per distinct Function; the others share it with their own scenario (its
+    # seeds, delays, noise, reference and initial state are run-time inputs)
+    built: dict[str, ClosedLoop] = {}
+    cls = []
     groups: dict[tuple, list[int]] = {}
-    for i, cl in enumerate(cls):
-        groups.setdefault((cl.scenario.steps, cl.step.serialize()), []).append(i)
+    for i, sc in enumerate(scs):
+        key = function_key(sc)
+        if key not in built:
+            built[key] = build_closed_loop(sc)
+        cls.append(dataclasses.replace(built[key], scenario=sc))
+        groups.setdefault((key, sc.steps), []).append(i)
     results: list[SimulationResult | None] = [None] * len(cls)
     done = 0
-    for (steps, _), idx in groups.items():
+    for (_, steps), idx in groups.items():
         cl0 = cls[idx[0]]
         chunk, n = min(CHUNK, steps), len(idx)
         run = batch_evaluator(cl0, n, engine, threads, chunk)
