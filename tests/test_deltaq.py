@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.deltaq import INPUT_NAMES, StepSetting, coefficients_function, delta_q_function
+from workbench.deltaq import INPUT_NAMES, StepSetting, coefficients_function, delta_q_function, error_terms_function
 from workbench.params import vehicle_preset
 from workbench.specs import ControllerDesign
 from workbench.verify import design_cases, random_points
@@ -123,3 +123,27 @@ def test_noise_moves_only_the_controller(veh):
 def test_unknown_plant_rejected(veh):
     with pytest.raises(ValueError, match="plant must be one of"):
         coefficients_function(StepSetting(veh, ControllerDesign(), veh.M), "euler")
+
+
+def test_error_terms_split(veh):
+    """f_DeltaQ1 (31) vanishes without errors and noise; f1 + f2 = DeltaQ - D; with errors f1 != 0,
+    and f2 is the error-free residual (42) at the same tau."""
+    rng = np.random.default_rng(9)
+    _, des, Ml = design_cases(veh, rng)[1]
+    st = StepSetting(veh, des, Ml)
+    E, F = error_terms_function(st), coefficients_function(st, "true")
+    pts = random_points(veh, des.h, 1, rng, errors=2e-2)
+    x = rng.normal(0, 1, (6, 1))
+    clean = dict(pts, eps0=np.zeros((12, 1)), eps1=np.zeros((12, 1)), delta=np.zeros((12, 1)), x=x)
+    out0, _ = _eval(E, clean)
+    assert abs(out0["f1"].item()) <= 1e-14
+    ref0, _ = _eval(F, clean)
+    assert abs(out0["f2"].item() - ref0["resid"].item()) <= 1e-12 * max(1.0, abs(ref0["resid"].item()))
+    noisy = dict(pts, x=x)
+    out, _ = _eval(E, noisy)
+    assert abs(out["f1"].item() + out["f2"].item() - out["f_total"].item()) <= 1e-12
+    assert abs(out["f1"].item()) > 1e-4
+    # f2 equals the residual of a step whose true state is the controller's (eps0 = delta, eps1 = 0)
+    same = dict(pts, x=x, eps0=pts["delta"], eps1=np.zeros((12, 1)))
+    ref, _ = _eval(F, same)
+    assert abs(out["f2"].item() - ref["resid"].item()) <= 1e-12 * max(1.0, abs(ref["resid"].item()))

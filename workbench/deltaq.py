@@ -154,6 +154,22 @@ def coefficients_function(setting: StepSetting, plant: str = "true") -> ca.Funct
                        list(INPUT_NAMES), list(OUTPUT_NAMES))
 
 
+def error_terms_function(setting: StepSetting, plant: str = "true") -> ca.Function:
+    """The sign-undefinite error terms of eqs. (31), (42) at the applied x = M_p^{-1} tau_2:
+
+    f_total = DeltaQ(x) - D (with the errors and noise given),
+    f_DeltaQ2 = the same step without prediction and local model errors (true state = the
+                controller's state, eps1 = 0; same tau), i.e. what the approximation of (37)-(40)
+                leaves (eq. (42));
+    f_DeltaQ1 = f_total - f_DeltaQ2, what the errors add (eq. (31)).
+    Inputs as INPUT_NAMES; outputs f_total, f1, f2."""
+    s, dQ, D, _, _ = delta_q_symbolic(setting, plant)
+    f_total = dQ - D
+    f2 = ca.substitute(f_total, ca.vertcat(s["eps0"], s["eps1"]), ca.vertcat(s["delta"], ca.DM.zeros(12)))
+    return ca.Function(f"error_terms_{plant.replace('-', '_')}", [s[n] for n in INPUT_NAMES],
+                       [f_total, f_total - f2, f2], list(INPUT_NAMES), ["f_total", "f1", "f2"])
+
+
 def split_gradient(G: np.ndarray) -> list[np.ndarray]:
     """[dDeltaQ/dU_1, ..., dDeltaQ/dU_15] from the 6 x 90 gradient (eq. (43))."""
     G = np.asarray(G)

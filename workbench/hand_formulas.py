@@ -24,7 +24,7 @@ import numpy as np
 
 from .functional import euler_eta_next, tracking_errors
 from .params import VehicleParams
-from .vehicle import J_expr, N_REG, p_expr, regressor_expr
+from .vehicle import J_expr, p_expr, regressor_expr
 
 I6 = np.eye(6)
 
@@ -365,4 +365,4 @@ def f2_corrected(b, bbar, c, cbar, xbar, P: Point, fallback: bool, reading: str 
 
 EQUATIONS = ("(27)", "(31)", "(32)", "(33)", "(34)", "(35)", "(36)", "(37)", "(38)", "(39)", "(40)", "(42)", "(44)",
              "(45)", "(60)", "(61)")
-__all__ = ["Point", "EQUATIONS", "N_REG"] + [n for n in dir() if n.endswith(("_printed", "_corrected"))]
+__all__ = ["Point", "EQUATIONS"] + [n for n in dir() if n.endswith(("_printed", "_corrected"))]
