@@ -86,6 +86,25 @@ def test_harness_default_case_beside_executable(exported, tmp_path):
     assert json.loads(proc.stdout)["steps"] == 600
 
 
+def test_exported_steps_equal_vm(exported):
+    """The separately exported controller and plant steps (software-in-the-loop) equal the CasADi
+    VM to 1e-12 relative at random inputs."""
+    import casadi as ca
+    out, _ = exported
+    fx = export_functions(load_scenario("paper-case-study"))
+    rng = np.random.default_rng(12)
+    so = str(out / "libpaper_case_study.so")
+    for f in (fx.controller_step, fx.plant_step):
+        cf = ca.external(f.name(), so)
+        for _ in range(3):
+            args = [rng.normal(0, 0.3, (f.size1_in(i), f.size2_in(i))) for i in range(f.n_in())]
+            if f is fx.controller_step:  # n, age, new: integers as the closed loop passes them
+                args[0], args[2], args[3] = np.array([[7.0]]), np.array([[3.0]]), np.array([[1.0]])
+            for a, b in zip(f.call(args), cf.call(args)):
+                a, b = np.array(a), np.array(b)
+                assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(a)))
+
+
 def test_harness_rejects_foreign_case(exported, tmp_path):
     out, _ = exported
     bad = tmp_path / "bad.dat"
