@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 
 import matplotlib
 import pytest
@@ -23,8 +24,9 @@ def case_study():
     return load_scenario("paper-case-study")
 
 
-@pytest.fixture(autouse=True)
-def _isolated_cache(tmp_path_factory, monkeypatch):
-    """Generated code of the tests goes to one session-wide temporary cache, never ~/.cache."""
+def pytest_configure(config):
+    """Generated code of the tests goes to one session-wide temporary cache, never ~/.cache.
+
+    Set before any fixture (module- and session-scoped ones included) can build code."""
     if "UUVWB_CACHE" not in os.environ:
-        monkeypatch.setenv("UUVWB_CACHE", str(tmp_path_factory.getbasetemp() / "codegen-cache"))
+        os.environ["UUVWB_CACHE"] = tempfile.mkdtemp(prefix="uuvwb-test-cache-")
