@@ -6,9 +6,9 @@ A two-level full factorial experiment over six variables,
     noise std (delta eta, delta nu), M_lower / M (mass lower bound) and alpha (adaptation gain),
 
 2^6 = 64 design points, each run with ``seeds`` noise seeds (responses averaged over seeds).
-alpha scales the adaptation gain of the controller under test: for the default normalised gain
-it multiplies gamma(d) (gamma_max and gamma_c); for the paper's gain Gamma_i = alpha_i I it is
-alpha itself.
+alpha is a multiplier of the adaptation gain of the controller under test: for the default
+normalised gain it multiplies gamma(d) (gamma_max and gamma_c); for the paper's gain
+Gamma_i = alpha_i I it multiplies the design's alpha_i.
 
 Responses (per run, then averaged over seeds):
 
@@ -67,7 +67,7 @@ def point_scenario(base: Scenario, p: dict[str, Any], controller: str, seed: int
     ml = "M" if float(p["m_lower_ratio"]) == 1.0 else float(p["m_lower_ratio"])
     a = float(p["alpha"])
     if controller == "paper-gain":
-        c = c.replace(h=float(p["h"]), m_lower=ml, alpha=a)
+        c = c.replace(h=float(p["h"]), m_lower=ml, alpha=np.asarray(c.alpha) * a)
     else:
         c = c.replace(h=float(p["h"]), m_lower=ml, gamma_max=min(2.0, c.gamma_max * a), gamma_c=c.gamma_c * a)
     d, dd = int(p["d_s0"]), int(p["delta_d"])
