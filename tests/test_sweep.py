@@ -54,6 +54,26 @@ def test_interrupted_sweep_resumes_with_every_case_exactly_once(base, tmp_path):
     assert third.computed == 0 and third.skipped == total and len(third.records) == total
 
 
+def test_keyboard_interrupt_in_a_parallel_sweep_keeps_finished_cases(base, tmp_path):
+    plan = SweepPlan(h=(0.2,), delay_steps=(0, 1, 2, 3, 4, 5, 6, 7), seeds=2, controllers=("fixed-zero",),
+                     duration_s=6.0)
+    ids = sorted(c.case_id for c in plan_cases(base, plan))
+
+    def interrupt(k, n):
+        if k >= 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(base, plan, tmp_path, jobs=2, progress=interrupt)
+    kept = load_case_records(tmp_path / "cases")
+    assert 2 <= len(kept) < len(ids)
+    assert not [p for p in (tmp_path / "cases").iterdir() if p.name.startswith(".")]  # no partial files
+    again = run_sweep(base, plan, tmp_path, jobs=2)
+    assert again.skipped == len(kept) and again.computed == len(ids) - len(kept)
+    assert sorted(load_case_records(tmp_path / "cases")) == ids
+    assert len(list((tmp_path / "cases").glob("*.json"))) == len(ids)
+
+
 def test_classification_rules():
     assert classify_case({"stable": False}) == "unstable"
     assert classify_case({"stable": True, "rms_pos_err_last20_m": 0.5}) == "bounded-poor"

@@ -288,8 +288,8 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
                     if progress:
                         progress(n_done + computed, total)
             except BaseException:
-                for f in futs:
-                    f.cancel()
+                # interrupted: drop the cases not started; the running ones finish and are kept
+                pool.shutdown(wait=True, cancel_futures=True)
                 raise
     records = [done[c.case_id] for c in cases if c.case_id in done]
     return SweepRun(records=records, computed=computed, skipped=n_done)
