@@ -62,7 +62,7 @@ def test_c_engine_stops_at_the_same_fault_as_vm_and_loop(short_case):
 def test_nan_state_is_detected_in_compiled_code(short_case):
     """The default flags keep IEEE semantics, so the NaN check inside the C code stays valid."""
     cl = build_closed_loop(short_case)
-    assert not any("finite-math" in f or "fast-math" in f for f in codegen.OPT_FLAGS)
+    assert not any("finite-math" in f or "fast-math" in f for f in codegen.OPT_FLAGS + fast.OPT_FLAGS)
     run = fast.chunk_evaluator(cl, "c")
     z0 = cl.initial_state()
     a, _, _ = cl.layout.offsets["x"]

@@ -14,6 +14,8 @@ When no C compiler works, :func:`best_engine` answers ``"vm"`` with one warning.
 
 from __future__ import annotations
 
+import concurrent.futures
+import ctypes
 import hashlib
 import os
 import threading
@@ -29,6 +31,11 @@ from . import codegen
 from .closed_loop import ClosedLoop
 
 CHUNK = 200
+# Flags of the simulation library: strict warnings (codegen.STRICT_FLAGS) plus these.  Measured on
+# the case-study chunk (benchmarks/compile_flags.py): -O1 compiles in about half the time of -O2
+# and runs as fast (within noise); -O3 runs ~15 % faster but compiles ~3x longer than -O1.  No
+# -ffinite-math-only / -ffast-math: the NaN and divergence checks in the compiled step must hold.
+OPT_FLAGS = ("-O1", "-fPIC", "-fno-semantic-interposition")
 # mapaccum unrolls into nested groups of ``base`` calls, and each level copies every state once
 # more; a flat group is cheapest to run but slow to build (base 200: 7 s, base 50: 0.2 s)
 CHUNK_BASE = 50
@@ -95,6 +102,65 @@ class BufferedCall:
         return [r.T for r in self.res]
 
 
+class NativeChunk:
+    """Direct ``ctypes`` calls of the compiled ``closed_loop_chunk`` (same machine code as the
+    ``casadi.external`` it was loaded as).  ctypes releases the GIL during each call, so Python
+    threads, each with its own work arrays, run scenarios truly in parallel; CasADi's own
+    ``map(n, "thread")`` evaluated the chunks one after the other in this build (measured: CPU
+    time = wall time with 2 threads), so the batch path threads here instead."""
+
+    def __init__(self, so_path, fname: str, f: ca.Function):
+        self._dll = ctypes.CDLL(str(so_path))
+        self._fn = getattr(self._dll, fname)
+        self._fn.restype = ctypes.c_int
+        int_size = getattr(self._dll, "uuvwb_closed_loop_casadi_int_size")()
+        self._cint = {4: ctypes.c_int32, 8: ctypes.c_int64}[int_size]
+        sz = [self._cint() for _ in range(4)]
+        getattr(self._dll, fname + "_work")(*[ctypes.byref(v) for v in sz])
+        self.sz_arg, self.sz_res, self.sz_iw, self.sz_w = (int(v.value) for v in sz)
+        self.nz, self.nu, self.n_out = f.size1_in(0), f.size1_in(1), f.size1_out(1)
+        self.chunk = f.size2_in(1)
+
+    def worker(self):
+        """A callable ``(z0, U_T, z_end, O_T)`` with its own work arrays (one per thread).
+        U_T is (chunk, nu) C-order = U (nu, chunk) column-major; O_T likewise (chunk, n_out)."""
+        arg = (ctypes.c_void_p * max(self.sz_arg, 2))()
+        res = (ctypes.c_void_p * max(self.sz_res, 2))()
+        iw = (self._cint * max(self.sz_iw, 1))()
+        w = np.zeros(max(self.sz_w, 1))
+        w_ptr = w.ctypes.data_as(ctypes.c_void_p)
+        fn = self._fn
+
+        def call(z0: np.ndarray, U_T: np.ndarray, z_end: np.ndarray, O_T: np.ndarray) -> None:
+            arg[0], arg[1] = z0.ctypes.data, U_T.ctypes.data
+            res[0], res[1] = z_end.ctypes.data, O_T.ctypes.data
+            if fn(arg, res, iw, w_ptr, 0):
+                raise RuntimeError("closed_loop_chunk returned an error")
+        call.keepalive = (arg, res, iw, w)  # type: ignore[attr-defined]
+        return call
+
+    def run_batch(self, Z0: np.ndarray, U: np.ndarray, threads: int) -> tuple[np.ndarray, np.ndarray]:
+        """(Z0[nz x n], U[nu x chunk*n]) -> (Z_end[nz x n], out[n_out x chunk*n])."""
+        n, K = Z0.shape[1], self.chunk
+        Z0T = np.ascontiguousarray(Z0.T)
+        UT = np.ascontiguousarray(U.T).reshape(n, K, self.nu)
+        ZT = np.empty((n, self.nz))
+        OT = np.empty((n, K, self.n_out))
+        threads = max(1, min(int(threads), n))
+        parts = np.array_split(np.arange(n), threads)
+
+        def work(idx):
+            call = self.worker()
+            for k in idx:
+                call(Z0T[k], UT[k], ZT[k], OT[k])
+        if threads == 1:
+            work(parts[0])
+        else:
+            with concurrent.futures.ThreadPoolExecutor(threads) as ex:
+                list(ex.map(work, parts))
+        return ZT.T, OT.reshape(n * K, self.n_out).T
+
+
 @dataclass
 class CompiledChunk:
     """A loaded library holding ``closed_loop_chunk`` for one closed-loop Function."""
@@ -102,6 +168,7 @@ class CompiledChunk:
     chunk: int
     function: ca.Function           # the external (compiled) chunk
     library: codegen.BuiltLibrary
+    native: NativeChunk | None = None
 
     def mapped(self, n: int, threads: int | None) -> ca.Function:
         """The chunk over ``n`` scenarios: ``map(n, "thread", threads)`` (serial when threads <= 1)."""
@@ -122,7 +189,7 @@ def _step_key(cl: ClosedLoop) -> str:
 
 
 def compile_chunk(cl: ClosedLoop, chunk: int = CHUNK, *, root=None,
-                  opt_flags: Sequence[str] = codegen.OPT_FLAGS) -> CompiledChunk:
+                  opt_flags: Sequence[str] = OPT_FLAGS) -> CompiledChunk:
     """Generate, compile (or reuse from the cache) and load the chunk of ``cl``.
 
     Loaded libraries are kept per process; on disk the codegen cache decides (content hash).
@@ -136,7 +203,8 @@ def compile_chunk(cl: ClosedLoop, chunk: int = CHUNK, *, root=None,
             # initial states are run-time data, so every Monte-Carlo case shares one library
             key_data = {"what": "closed_loop_chunk", "chunk": chunk}
             lib = codegen.build_library([f], "uuvwb_closed_loop", key_data=key_data, root=root, opt_flags=opt_flags)
-            hit = _loaded[mem_key] = CompiledChunk(chunk=chunk, function=lib["closed_loop_chunk"], library=lib)
+            hit = _loaded[mem_key] = CompiledChunk(chunk=chunk, function=lib["closed_loop_chunk"], library=lib,
+                                                   native=NativeChunk(lib.so_path, "closed_loop_chunk", f))
         return hit
 
 
@@ -166,9 +234,19 @@ def chunk_evaluator(cl: ClosedLoop, engine: str, chunk: int = CHUNK) -> Callable
 def batch_evaluator(cl: ClosedLoop, n: int, engine: str, threads: int | None,
                     chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
     """``(Z0[nz x n], U[50 x chunk*n]) -> (Z_end[nz x n], out[n_out x chunk*n])`` over ``n``
-    scenarios sharing ``cl.step``, through ``map(n, "thread", threads)``."""
+    scenarios sharing ``cl.step``.  ``c``: the compiled chunk called per scenario from
+    ``threads`` Python threads (GIL released, see :class:`NativeChunk`); ``vm``: CasADi's
+    ``map(n, "thread", threads)`` of the chunk (``map(n)`` when threads <= 1)."""
+    threads = 1 if threads is None else int(threads)
+    if engine == "c":
+        native = compile_chunk(cl, chunk).native
+        assert native is not None
+
+        def run_c(Z0, U):
+            return native.run_batch(Z0, U, threads)
+        return run_c
     base = _chunk(cl, engine, chunk)
-    f = base.map(n, "serial") if threads is None or threads <= 1 else base.map(n, "thread", int(threads))
+    f = base.map(n, "serial") if threads <= 1 else base.map(n, "thread", threads)
     call = BufferedCall(f)
 
     def run(Z0, U):
