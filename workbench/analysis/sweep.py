@@ -15,6 +15,14 @@ into a map:
 * cells (all seeds of one grid point) are classified ``stable`` (every seed bounded and settled:
   rms position error over the last 20 s <= ``poor_threshold_m``), ``bounded-poor`` (every seed
   bounded, some error above the threshold) or ``unstable`` (some seed diverged).
+
+CI runs a tiny grid (tests/test_sweep.py); the standard grid of issue 5 (item 6) is
+
+    uuvwb sweep --scenario paper-case-study --h 0.02,0.05,0.1,0.2 --delay-steps 0,1,2,3,5,8 \
+        --noise 0,1e-2 --m-lower M,0.8,M_RB --seeds 3 \
+        --controller default,paper-gain,fixed-zero,fixed-ustar,literal,no-predictor --out reports/sweep-full
+
+(2592 cases; re-running it only recomputes cases whose files are missing).
 """
 
 from __future__ import annotations
