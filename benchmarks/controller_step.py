@@ -50,7 +50,7 @@ static casadi_real w[SZ_W + 1];
 
 static double now_ns(void) {{
   struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);  /* CPU time: robust to time-slicing on a shared machine */
   return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec;
 }}
 

@@ -1,0 +1,541 @@
+"""Closed-loop speed benchmark (issue 7): the same simulation four ways, side by side.
+
+    python benchmarks/closed_loop.py [--repeats 5] [--sweep 200] [--json] [--quick]
+
+Rows, all measured in this one run on this machine (median and spread of >= 5 repeats):
+
+  (a) numpy-loop   a plain per-step numpy implementation of the same plant, sensor link and
+                   controller, written here (checked to give the same trajectory as the VM)
+  (b) casadi-loop  a per-step Python loop over the CasADi closed-loop Function
+  (c) vm           the chunked mapaccum evaluated in the CasADi VM
+  (d) c            the same chunk code-generated, compiled and loaded (workbench.fast)
+
+for one case-study run, and for a sweep of ``--sweep`` seeded scenarios with (c) and (d), serial
+and with ``map(n, "thread")``.  Also: the FLOP count of the run (SX operations actually executed,
+the predictor counted with the steps it really took), the scalar FLOP throughput of this machine
+(a small C kernel compiled with the project flags), the lower bound FLOPs / throughput, compile
+times (cold / cache hit), and the standalone C benchmark of the controller step
+(benchmarks/controller_step.py).  ``--json`` prints one JSON object; ``--quick`` runs a tiny size
+(CI: proves the script runs, numbers meaningless).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:
+    sys.path.insert(0, str(HERE.parent))
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from workbench import codegen, fast  # noqa: E402
+from workbench.closed_loop import ALIVE, ATTITUDE_FAULT, DELAY_FAULT, DIVERGED, build_closed_loop  # noqa: E402
+from workbench.scenario import load_scenario  # noqa: E402
+from workbench.simulate import CHUNK, run_closed_loop, simulate_batch  # noqa: E402
+from workbench.vehicle import restoring_matrices  # noqa: E402
+
+
+# ====================================================================== (a) naive numpy baseline
+class NumpyClosedLoop:
+    """The closed loop of workbench/closed_loop.py re-written as plain per-step numpy code.
+
+    Supports the configuration of the case study: default reading, ``measured`` or ``off``
+    adaptation, ``normalized`` gain with optional leakage and projection, root sign ``plus`` or
+    ``minus``, RK4 plant.  Same state, same order of events, same fault codes.
+    """
+
+    def __init__(self, cl):
+        sc, k = cl.scenario, cl.constants
+        c = sc.controller
+        if c.reading != "default" or c.adaptation not in ("measured", "off") or c.gain != "normalized" \
+                or c.root_sign not in ("plus", "minus") or sc.plant.integrator != "rk4":
+            raise NotImplementedError("the numpy baseline covers the case-study configuration only")
+        veh = sc.vehicle_params
+        self.cl, self.sc, self.k, self.design = cl, sc, k, c
+        self.h, self.d_a, self.D_max, self.L, self.Ls = k.h, k.d_a, k.D_max, k.L, cl.layout.Ls
+        self.M = 0.5 * (veh.M + veh.M.T)
+        self.Minv = np.linalg.inv(veh.M)
+        self.D1, self.qd = veh.D1, np.asarray(veh.quadratic_damping)
+        self.B1, self.B2 = restoring_matrices(veh)
+        self.Kp, self.Kv, self.Ml = k.Kp, k.Kv, k.M_lower
+        self.Mlinv = np.linalg.inv(k.M_lower)
+        self.Kv_bar = self.Mlinv @ self.Kv
+        self.MlMlT = self.Ml @ self.Ml.T
+        self.U0 = k.U0
+        self.sigma = 1.0 if c.root_sign == "plus" else -1.0
+        self.n_sub = sc.plant.n_sub
+        self.lim = sc.limits
+
+    # ---- vehicle (eqs. (1)-(2))
+    @staticmethod
+    def J(eta):
+        phi, th, psi = eta[3], eta[4], eta[5]
+        cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+        tt = np.tan(th)
+        R = np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
+                      [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
+                      [-st, ct * sf, ct * cf]])
+        T = np.array([[1, sf * tt, cf * tt], [0, cf, -sf], [0, sf / ct, cf / ct]])
+        out = np.zeros((6, 6))
+        out[:3, :3], out[3:, 3:] = R, T
+        return out
+
+    @staticmethod
+    def J_inv(eta):
+        phi, th, psi = eta[3], eta[4], eta[5]
+        cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+        R = np.array([[cp * ct, -sp * cf + cp * st * sf, sp * sf + cp * cf * st],
+                      [sp * ct, cp * cf + sf * st * sp, -cp * sf + st * sp * cf],
+                      [-st, ct * sf, ct * cf]])
+        Ti = np.array([[1, 0, -st], [0, cf, ct * sf], [0, -sf, ct * cf]])
+        out = np.zeros((6, 6))
+        out[:3, :3], out[3:, 3:] = R.T, Ti
+        return out
+
+    @staticmethod
+    def skew(a):
+        return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+    @staticmethod
+    def g_basis(eta):
+        phi, th = eta[3], eta[4]
+        kk = np.array([-np.sin(th), np.cos(th) * np.sin(phi), np.cos(th) * np.cos(phi)])
+        return np.concatenate([kk, np.zeros(3)]), np.concatenate([np.zeros(3), kk])
+
+    def p(self, eta, nu):
+        M = self.M
+        a = M[:3, :3] @ nu[:3] + M[:3, 3:] @ nu[3:]
+        b = M[3:, :3] @ nu[:3] + M[3:, 3:] @ nu[3:]
+        C = np.zeros((6, 6))
+        C[:3, 3:], C[3:, :3], C[3:, 3:] = -self.skew(a), -self.skew(a), -self.skew(b)
+        D = self.D1 + np.diag(np.abs(nu) * self.qd)
+        g1, g2 = self.g_basis(eta)
+        return -C @ nu - D @ nu - (self.B1 @ g1 + self.B2 @ g2)
+
+    def f(self, x, tau):
+        eta, nu = x[:6], x[6:]
+        return np.concatenate([self.J(eta) @ nu, self.Minv @ (self.p(eta, nu) + tau)])
+
+    def plant(self, x, tau):
+        dt = self.h / self.n_sub
+        for _ in range(self.n_sub):
+            k1 = self.f(x, tau)
+            k2 = self.f(x + dt / 2 * k1, tau)
+            k3 = self.f(x + dt / 2 * k2, tau)
+            k4 = self.f(x + dt * k3, tau)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+    # ---- controller (eqs. (12)-(16), (22)-(24), (29), (37)-(40), (50), (60))
+    def regressor(self, eta, nu):
+        g1, g2 = self.g_basis(eta)
+        cols = [nu[i] * nu for i in range(6)] + [nu] + [abs(nu[i]) * nu for i in range(6)] + [g1, g2]
+        return np.concatenate(cols)
+
+    def tracking(self, eta, nu, eta_r, eta_r_dot):
+        eta_t = eta - eta_r
+        w = self.J_inv(eta) @ (-eta_r_dot + self.Kp @ eta_t)
+        return eta_t, w, nu + w
+
+    def predictor_step(self, x, tau, U):
+        eta, nu = x[:6], x[6:]
+        nu1 = nu + self.h * (self.Mlinv @ (U @ self.regressor(eta, nu) + tau))
+        eta1 = eta + self.h * (self.J(eta) @ nu)
+        return np.concatenate([eta1, nu1])
+
+    def gain_update(self, U, G, Phi, d, active):
+        c = self.design
+        if not active:
+            return U
+        gamma = min(c.gamma_max, c.gamma_c / (d + 1) ** 2)
+        Un = U - gamma / (2 * self.h ** 2 * (1 + Phi @ Phi)) * (self.MlMlT @ G)
+        if c.leakage > 0:
+            Un = Un - c.leakage * (Un - self.U0)
+        if c.projection_radius > 0:
+            R = c.projection_radius
+            for i in range(15):
+                sl = slice(6 * i, 6 * i + 6)
+                Di = Un[:, sl] - self.U0[:, sl]
+                Un[:, sl] = self.U0[:, sl] + Di * min(1.0, R / max(np.sqrt(np.sum(Di * Di)), 1e-300))
+        return Un
+
+    def control_law(self, xh, ref_a, ref_b, U):
+        h = self.h
+        eta, nu = xh[:6], xh[6:]
+        eta_t, w, nu_t = self.tracking(eta, nu, ref_a[:6], ref_a[6:])
+        eta1 = eta + h * (self.J(eta) @ nu)
+        eta1_t, w1, _ = self.tracking(eta1, nu, ref_b[:6], ref_b[6:])
+        r = U @ self.regressor(eta, nu)
+        tau1 = -r - self.Kv @ nu_t - self.Ml @ (w1 - w) / h
+        a = h ** 2
+        b = 2 * h * ((np.eye(6) - h * self.Kv_bar) @ nu_t)
+        e = (np.eye(6) - h * self.Kp) @ eta_t
+        c = eta1_t @ eta1_t - e @ e
+        disc = b @ b - 4 * a * c
+        fallback = disc < 0
+        root = np.sqrt(max(disc, 0.0) / 6) / (2 * a)
+        x = -b / (2 * a) + (0.0 if fallback else self.sigma * root)
+        tau = tau1 + self.Ml @ x
+        nu_d = nu + h * (self.Mlinv @ (r + tau))
+        nut_d = nu_d + w1
+        dQ = (eta1_t @ eta1_t + nut_d @ nut_d) - (eta_t @ eta_t + nu_t @ nu_t)
+        return tau, np.array([disc, float(fallback), self.sigma, dQ]), nu_d, nut_d
+
+    # ---- the loop
+    def run(self, U_in: np.ndarray, z0: np.ndarray) -> np.ndarray:
+        """Per-step outputs x (12 x steps) until the first fault (inclusive), like the engines."""
+        lay = self.cl.layout
+        P = {name: lay.get(z0, name).copy() for name, _ in lay.blocks}
+        n, x, y, s = float(P["n"][0, 0]), P["x"][:, 0].copy(), P["y"][:, 0].copy(), float(P["s"][0, 0])
+        Xh, Th, XHh, NDh, Rh = P["X_hist"], P["tau_hist"], P["xhat_hist"], P["nd_hist"], P["ref_hist"]
+        U, rho = P["U"].copy(), P["rho"][:, 0].copy()
+        h, d_a, L, Ls, D_max = self.h, self.d_a, self.L, self.Ls, self.D_max
+        xs = []
+        for col in range(U_in.shape[1]):
+            u = U_in[:, col]
+            ref_now, ref_a, ref_b = u[0:12], u[12:24], u[24:36]
+            d, noise, drop = int(u[36]), u[37:49], u[49]
+            # sensor link
+            cand = (x if d == 0 else Xh[:, d - 1]) if 0 <= d <= Ls else np.zeros(12)
+            cand = cand + noise
+            finite = bool(np.all(np.abs(cand) < 1e12))
+            new = drop < 0.5 and finite and n - d > s and d <= Ls
+            if new:
+                y, s = cand, n - d
+            age = int(n - s)
+            ref_s = (ref_now if age == 0 else Rh[:, age - 1]) if age <= L else np.zeros(12)
+            # controller: adaptation from the newest sample, predictor, control law
+            N = age + d_a
+            delay_fault = N > D_max
+            adapted = 0.0
+            if self.design.adaptation == "measured":
+                j = age + d_a
+                ok = new and n - age - 1 - d_a >= 0 and j <= L - 1
+                xk = XHh[:, j] if j < L else np.zeros(12)
+                ndk = NDh[:, j] if j < L else np.zeros(12)
+                Phi = self.regressor(xk[:6], xk[6:])
+                rho_m = y[6:] - ndk[:6]
+                _, _, e = self.tracking(y[:6], y[6:], ref_s[:6], ref_s[6:])
+                G = -2 * h * np.outer(self.Mlinv.T @ e, Phi)
+                U = self.gain_update(U, G, Phi, age + d_a, ok)
+                if ok:
+                    rho = rho_m
+                adapted = float(ok)
+            xh = y.copy()
+            for jj in range(D_max - 1, -1, -1):
+                if jj < N:
+                    xh = self.predictor_step(xh, Th[:, jj], U)
+            tau, _dg, nu_d, nut_d = self.control_law(xh, ref_a, ref_b, U)
+            del adapted
+            # plant with the actuator delay
+            tau_applied = tau if d_a == 0 else Th[:, d_a - 1]
+            x_next = self.plant(x, tau_applied)
+            pos_err = np.linalg.norm(x[:3] - ref_now[:3])
+            state_ok = bool(np.all(np.abs(x_next) < self.lim.max_state)) and pos_err < self.lim.max_pos_err_m
+            att_ok = abs(np.cos(x_next[4])) > 1e-3
+            code = DELAY_FAULT if delay_fault else (DIVERGED if not state_ok else
+                                                    (ATTITUDE_FAULT if not att_ok else ALIVE))
+            xs.append(x.copy())
+            if code != ALIVE:
+                break
+            Xh = np.hstack([x[:, None], Xh[:, :-1]])
+            Th = np.hstack([tau[:, None], Th[:, :-1]])
+            XHh = np.hstack([xh[:, None], XHh[:, :-1]])
+            NDh = np.hstack([np.concatenate([nu_d, nut_d])[:, None], NDh[:, :-1]])
+            Rh = np.hstack([ref_now[:12, None], Rh[:, :-1]])
+            x, n = x_next, n + 1
+        return np.array(xs).T
+
+
+# ====================================================================== FLOP count
+_NOT_FLOPS = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER, ca.OP_ASSIGN}
+_MX_FREE = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER, ca.OP_ASSIGN, ca.OP_GETNONZEROS,
+            ca.OP_SETNONZEROS, ca.OP_ADDNONZEROS, ca.OP_HORZCAT, ca.OP_VERTCAT, ca.OP_DIAGCAT, ca.OP_RESHAPE,
+            ca.OP_HORZSPLIT, ca.OP_VERTSPLIT, ca.OP_DIAGSPLIT, ca.OP_SUBREF, ca.OP_SUBASSIGN, ca.OP_TRANSPOSE,
+            ca.OP_PROJECT, ca.OP_SPARSITY_CAST}
+
+
+def sx_flops(f: ca.Function) -> int:
+    """Arithmetic operations of an SX Function (every unary/binary op counts 1)."""
+    return sum(1 for k in range(f.n_instructions()) if f.instruction_id(k) not in _NOT_FLOPS)
+
+
+def mx_flops(f: ca.Function, skip: frozenset[str] = frozenset()) -> int:
+    """Arithmetic operations of an MX Function, calls expanded (Switch branches and the
+    Functions named in ``skip`` counted 0: the caller adds them with their real multiplicity)."""
+    if f.is_a("SXFunction"):
+        return sx_flops(f)
+    if not f.is_a("MXFunction"):
+        return 0
+    total = 0
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op in _MX_FREE:
+            continue
+        e = f.instruction_MX(k)
+        if op == ca.OP_CALL:
+            g = e.which_function()
+            if g.name() not in skip and g.class_name() != "Switch":
+                total += mx_flops(g, skip)
+        elif op == ca.OP_MTIMES:
+            a, b = e.dep(1), e.dep(2)
+            total += 2 * a.size1() * a.size2() * b.size2()
+        else:
+            total += max(e.nnz(), 1)
+    return total
+
+
+def run_flops(cl, predictor_steps: np.ndarray) -> dict:
+    """FLOPs of a run: every closed-loop step plus, per step, the predictor links it executed."""
+    step = cl.run_step if cl.run_step is not None else cl.step   # what the chunk runs
+    funcs = {g.name(): g for g in step.find_functions()}
+    base = mx_flops(step)
+    link = sx_flops(funcs["predictor_step"])
+    n_links = float(np.sum(np.minimum(predictor_steps, cl.constants.D_max)))
+    per = {name: sx_flops(g) for name, g in funcs.items() if g.is_a("SXFunction")}
+    return {"per_step_without_predictor": base, "predictor_link": link, "predictor_links": n_links,
+            "steps": int(predictor_steps.size), "total": base * predictor_steps.size + link * n_links,
+            "sx_functions": per}
+
+
+SCALAR_KERNEL = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <time.h>
+static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }
+int main(void) {
+  /* 12 independent chains of one multiply and one add: scalar throughput, not latency */
+  volatile double seed = 1.0;
+  double a[12], m = 0.999999, c = 1e-7, best = 1e30, sum = 0;
+  long i, n = 20000000L;
+  int r, j;
+  for (r = 0; r < 5; ++r) {
+    double t0;
+    for (j = 0; j < 12; ++j) a[j] = seed + j;
+    t0 = now();
+    for (i = 0; i < n; ++i) {
+      a[0] = a[0] * m + c; a[1] = a[1] * m + c; a[2] = a[2] * m + c; a[3] = a[3] * m + c;
+      a[4] = a[4] * m + c; a[5] = a[5] * m + c; a[6] = a[6] * m + c; a[7] = a[7] * m + c;
+      a[8] = a[8] * m + c; a[9] = a[9] * m + c; a[10] = a[10] * m + c; a[11] = a[11] * m + c;
+    }
+    t0 = now() - t0;
+    if (t0 < best) best = t0;
+    for (j = 0; j < 12; ++j) sum += a[j];
+  }
+  printf("%.6e %.3f\n", 24.0 * n / best, sum);
+  return 0;
+}
+"""
+
+
+def scalar_throughput(flags: tuple[str, ...]) -> float:
+    """FLOP/s of independent scalar multiply-add chains (no SIMD, no FMA), best of 5."""
+    cc = codegen.find_compiler()
+    d = Path(tempfile.mkdtemp(prefix="uuvwb-flops-"))
+    (d / "k.c").write_text(SCALAR_KERNEL)
+    fl = [f for f in flags if f not in ("-fPIC", "-fno-semantic-interposition")]
+    subprocess.run([cc, *fl, "-fno-tree-vectorize", "-fno-tree-slp-vectorize", "-ffp-contract=off",
+                    str(d / "k.c"), "-o", str(d / "k")], check=True, capture_output=True)
+    out = subprocess.run([str(d / "k")], check=True, capture_output=True, text=True).stdout.split()
+    return float(out[0])
+
+
+# ====================================================================== timing helpers
+def timed(fn, repeats: int) -> tuple[list[float], object]:
+    ts, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return ts, out
+
+
+def row(name: str, case: str, ts: list[float], steps: int, note: str = "") -> dict:
+    med = statistics.median(ts)
+    return {"engine": name, "case": case, "median_s": med, "min_s": min(ts), "max_s": max(ts),
+            "spread": (max(ts) - min(ts)) / med if med > 0 else 0.0, "repeats": len(ts),
+            "us_per_step": med / steps * 1e6, "note": note}
+
+
+def casadi_loop(cl, U, z0):
+    """(b): the per-sample Function called once a step from Python (stops at a fault)."""
+    dead = cl.layout.offsets["dead"][0]
+    z, outs = z0, []
+    for n in range(U.shape[1]):
+        zn, o = cl.step(z, U[:, n])
+        z = np.array(zn).ravel()
+        outs.append(np.array(o).ravel())
+        if z[dead] > 0:
+            break
+    return np.array(outs).T
+
+
+def sweep_scenarios(sc, n: int):
+    """``n`` Monte-Carlo cases of ``sc``: different seeds (noise, delay draws); same Function."""
+    return [sc.replace(noise=sc.noise.replace(seed=sc.noise.seed + i)) for i in range(n)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="closed-loop speed: numpy loop, CasADi loop, VM and generated C")
+    ap.add_argument("--scenario", default="paper-case-study")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--sweep", type=int, default=200, help="scenarios in the sweep")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--quick", action="store_true", help="tiny size for CI (numbers meaningless)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--cache", default=None, help="codegen cache root (default $UUVWB_CACHE or ~/.cache/uuvwb)")
+    a = ap.parse_args(argv)
+    if a.cache:
+        os.environ["UUVWB_CACHE"] = a.cache
+    log = (lambda *m: print(*m, file=sys.stderr, flush=True)) if a.json else (lambda *m: print(*m, flush=True))
+    sc = load_scenario(a.scenario)
+    if a.quick:
+        sc = sc.replace(duration_s=2.0)
+        a.repeats, a.sweep = max(2, min(a.repeats, 2)), min(a.sweep, 4)
+    if not codegen.compiler_available():
+        log("no C compiler: the generated-C rows cannot be measured")
+        return 2
+    cl = build_closed_loop(sc)
+    U, z0 = cl.inputs(), cl.initial_state()
+    steps = U.shape[1]
+    flags = fast.OPT_FLAGS
+    rows: list[dict] = []
+    case = f"{sc.name}, {steps} steps"
+
+    # ---- compile times: cold (private empty cache) and a cache hit, in fresh processes
+    cold_root = Path(tempfile.mkdtemp(prefix="uuvwb-bench-cache-"))
+    probe = ("import sys,time,json; sys.path.insert(0, %r);"
+             "from workbench.scenario import load_scenario; from workbench.closed_loop import build_closed_loop;"
+             "from workbench import fast; t=time.perf_counter(); sc=load_scenario(%r)%s;"
+             "c=fast.compile_chunk(build_closed_loop(sc), %d);"
+             "print(json.dumps({'total_s': time.perf_counter()-t, 'hit': c.library.cache_hit,"
+             "'generate_s': c.library.generate_s, 'compile_s': c.library.compile_s}))")
+    code = probe % (str(HERE.parent), a.scenario, ".replace(duration_s=2.0)" if a.quick else "", min(CHUNK, steps))
+    env = dict(os.environ, UUVWB_CACHE=str(cold_root))
+    compile_times = {}
+    for label in ("cold", "cached"):
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        compile_times[label] = json.loads(out.stdout.strip().splitlines()[-1])
+        log(f"compile {label}: {compile_times[label]}")
+    os.environ["UUVWB_CACHE"] = str(cold_root)   # the benchmark uses the library just built
+
+    # ---- one run: (c) VM and (d) C through the simulate machinery.  The rows time the
+    # engine (meta wall_time_s: the chunk loop); the "+overhead" rows add building the inputs
+    # and the result object around it.
+    run_closed_loop(cl, engine="c")                       # load the library once
+    ts_c, res_c = timed(lambda: run_closed_loop(cl, engine="c"), a.repeats)
+    walls_c = [run_closed_loop(cl, engine="c").meta["wall_time_s"] for _ in range(a.repeats)]
+    ts_vm, res_vm = timed(lambda: run_closed_loop(cl, engine="vm"), a.repeats)
+    walls_vm = [run_closed_loop(cl, engine="vm").meta["wall_time_s"] for _ in range(a.repeats)]
+    same_c_vm = max(float(np.max(np.abs(getattr(res_c, f) - getattr(res_vm, f))))
+                    for f in ("x", "tau", "x_hat", "diag", "U_norm"))
+    log(f"C vs VM max |diff| = {same_c_vm:.3g}")
+    # (b) per-step CasADi loop
+    ts_b, out_b = timed(lambda: casadi_loop(cl, U, z0), a.repeats)
+    # (a) numpy loop
+    npl = NumpyClosedLoop(cl)
+    ts_a, x_np = timed(lambda: npl.run(U, z0), a.repeats)
+    m = min(x_np.shape[1], res_vm.x.shape[0])
+    np_err = float(np.max(np.abs(x_np[:, :m].T - res_vm.x[:m]))) if m else float("inf")
+    np_ok = x_np.shape[1] == res_vm.x.shape[0] and np_err < 1e-8
+    log(f"numpy baseline vs VM: {x_np.shape[1]} vs {res_vm.x.shape[0]} samples, max |x diff| = {np_err:.3g}")
+    rows += [row("numpy-loop", case, ts_a, steps, "(a) per-step numpy, same model and controller"),
+             row("casadi-loop", case, ts_b, steps, "(b) per-step Python loop over closed_loop_step"),
+             row("vm", case, walls_vm, steps, "(c) chunked mapaccum in the CasADi VM"),
+             row("c", case, walls_c, steps, "(d) generated-C chunked mapaccum"),
+             row("vm+overhead", case, ts_vm, steps, "(c) including input/result assembly"),
+             row("c+overhead", case, ts_c, steps, "(d) including input/result assembly")]
+
+    # ---- FLOP bound
+    fl = run_flops(cl, res_vm.diag[:, 4])
+    thr = scalar_throughput(tuple(codegen.STRICT_FLAGS) + tuple(flags))
+    bound = fl["total"] / thr
+
+    # ---- sweep: (c) and (d), serial and threaded
+    scs = sweep_scenarios(sc, a.sweep)
+    sweep_case = f"sweep of {a.sweep} x {steps} steps"
+    sweep = {}
+    cpu_ratio = {}
+    for eng in ("c", "vm"):
+        for th in (1, a.threads):
+            reps = a.repeats if eng == "c" or a.quick else 3
+            walls, util = [], []
+            for _ in range(reps):
+                c0, w0 = time.process_time(), time.perf_counter()
+                rs = simulate_batch(scs, engine=eng, threads=th)
+                util.append((time.process_time() - c0) / (time.perf_counter() - w0))
+                walls.append(sum(r.meta["wall_time_s"] for r in rs))
+            sweep[(eng, th)] = walls
+            cpu_ratio[f"{eng}-{th}"] = statistics.median(util)  # process CPU time / wall time
+            label = f"{eng}-sweep-{'serial' if th == 1 else f'{th}-threads'}"
+            how = ("ctypes calls from Python threads (GIL released)" if eng == "c" and th > 1 else
+                   "map(n, 'thread') in the VM" if th > 1 else "one thread")
+            rows.append(row(label, sweep_case, walls, steps * a.sweep, how))
+            log(f"{label}: median {statistics.median(walls) * 1e3:.1f} ms")
+
+    # ---- standalone controller step
+    from controller_step import controller_inputs_at, run_c_benchmark
+    try:
+        f, args, n_at = controller_inputs_at(build_closed_loop(load_scenario(a.scenario)), 3)
+        cstep = run_c_benchmark(f, args, calls=20_000 if a.quick else 200_000, repeats=5 if a.quick else 9)
+        cstep["step"] = n_at
+    except (RuntimeError, IndexError, subprocess.CalledProcessError) as exc:
+        cstep = {"error": str(exc), "ns_median": float("nan")}
+
+    med = {r["engine"]: r["median_s"] for r in rows}
+    ratios = {
+        "numpy_over_c": med["numpy-loop"] / med["c"],
+        "casadi_loop_over_c": med["casadi-loop"] / med["c"],
+        "vm_over_c": med["vm"] / med["c"],
+        "c_over_flop_bound": med["c"] / bound,
+        "sweep_vm_thread_over_c": statistics.median(sweep[("vm", a.threads)]) / statistics.median(sweep[("c", a.threads)]),
+        "sweep_thread_speedup": statistics.median(sweep[("c", 1)]) / statistics.median(sweep[("c", a.threads)]),
+        "sweep_vm_thread_speedup": statistics.median(sweep[("vm", 1)]) / statistics.median(sweep[("vm", a.threads)]),
+        "sweep_vm_serial_over_c_serial": statistics.median(sweep[("vm", 1)]) / statistics.median(sweep[("c", 1)]),
+    }
+    result = {
+        "rows": rows, "ratios": ratios, "controller_step_ns": cstep.get("ns_median"),
+        "controller_step": cstep, "flops": fl, "scalar_flops_per_s": thr, "flop_bound_s": bound,
+        "compile": compile_times, "load_average": os.getloadavg(), "sweep_cpu_over_wall": cpu_ratio, "numpy_matches": bool(np_ok), "numpy_max_abs_diff": np_err,
+        "c_vs_vm_max_abs_diff": same_c_vm, "flags": list(flags), "threads": a.threads,
+        "quick": a.quick, "scenario": sc.name, "steps": steps, "cpu_count": os.cpu_count(),
+        "compiler": codegen.compiler_version(codegen.find_compiler()), "casadi": ca.__version__,
+    }
+    if a.json:
+        print(json.dumps(result, default=float))
+        return 0
+    print(f"\n{'engine':22s} {'case':34s} {'median':>10s} {'min':>10s} {'max':>10s} {'spread':>7s} {'us/step':>9s}")
+    for r in rows:
+        print(f"{r['engine']:22s} {r['case']:34s} {r['median_s'] * 1e3:8.2f}ms {r['min_s'] * 1e3:8.2f}ms "
+              f"{r['max_s'] * 1e3:8.2f}ms {r['spread'] * 100:6.0f}% {r['us_per_step']:9.2f}")
+    print(f"\nFLOPs per run {fl['total'] / 1e6:.2f} M ({fl['per_step_without_predictor']} a step + "
+          f"{fl['predictor_link']} per predictor link, {fl['predictor_links']:.0f} links); scalar throughput "
+          f"{thr / 1e9:.2f} GFLOP/s -> bound {bound * 1e3:.2f} ms")
+    for k, v in ratios.items():
+        print(f"  {k:28s} {v:8.2f}")
+    print(f"controller step (standalone C, d = 3): {cstep.get('ns_median', float('nan')):.0f} ns/call "
+          f"[{cstep.get('ns_min', float('nan')):.0f}, {cstep.get('ns_max', float('nan')):.0f}], "
+          f"matches VM: {cstep.get('matches_vm')}")
+    print(f"compile: cold {compile_times['cold']['total_s']:.2f} s (generate {compile_times['cold']['generate_s']:.2f} s, "
+          f"gcc {compile_times['cold']['compile_s']:.2f} s), cache hit {compile_times['cached']['total_s']:.2f} s")
+    print(f"numpy baseline matches the VM trajectory: {np_ok} (max |x diff| {np_err:.2g}); C vs VM {same_c_vm:.2g}")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} (other processes share the cores); "
+          f"sweep CPU/wall: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu_ratio.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
