@@ -38,7 +38,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from ..closed_loop import CONTROLLER_VARIANTS, apply_controller_variant
+from ..closed_loop import CONTROLLER_VARIANTS
 from ..errors import SpecError
 from ..results import atomic_write_text
 from ..specs import Scenario
