@@ -30,7 +30,8 @@ from workbench.scenario import load_scenario  # noqa: E402
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-case-study")
-    ap.add_argument("--levels", nargs="+", default=["-O1", "-O2", "-O3"])
+    ap.add_argument("--levels", nargs="+", default=["-O1", "-O2", "-O3"],
+                    help="flag sets, each one argument (quote several flags: \"-O2 -march=native\")")
     ap.add_argument("--extra", default="-fPIC -fno-semantic-interposition")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
@@ -40,7 +41,7 @@ def main(argv=None) -> int:
     f = fast.chunk_function(cl, K)
     rows = []
     for lev in a.levels:
-        flags = (lev, *a.extra.split())
+        flags = (*lev.split(), *a.extra.split())
         root = Path(tempfile.mkdtemp(prefix="uuvwb-oflags-"))
         t0 = time.perf_counter()
         lib = codegen.build_library([f], "uuvwb_closed_loop", key_data={"what": "closed_loop_chunk", "chunk": K},

@@ -133,10 +133,12 @@ def run_c_benchmark(f: ca.Function, inputs: list[np.ndarray], *, calls: int = 20
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
     checksum, med, lo, hi = (float(v) for v in out)
     ref = vm_checksum(f, inputs)
+    src = (folder / f"{f.name()}_bench.c").read_text() + main.read_text()
+    heap_free = not any(k in src for k in ("malloc(", "calloc(", "realloc("))
     return {"function": f.name(), "calls": calls, "repeats": repeats, "flags": list(flags),
             "ns_median": med, "ns_min": lo, "ns_max": hi, "checksum_c": checksum, "checksum_vm": ref,
             "matches_vm": bool(abs(checksum - ref) <= 1e-9 * max(1.0, abs(ref))),
-            "sz_w": int(f.sz_w()), "sz_iw": int(f.sz_iw()), "folder": str(folder)}
+            "sz_w": int(f.sz_w()), "sz_iw": int(f.sz_iw()), "heap_free": heap_free, "folder": str(folder)}
 
 
 def controller_inputs_at(cl, n_target_age: int = 3, start: int = 150) -> tuple[ca.Function, list[np.ndarray], int]:
@@ -191,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"{r['function']} at step {n} (d = {a.delay}): {r['ns_median']:.0f} ns/call median "
               f"[{r['ns_min']:.0f}, {r['ns_max']:.0f}] over {a.repeats} x {a.calls} calls, flags {' '.join(r['flags'])}; "
-              f"static work {r['sz_w']} doubles, no heap; checksum matches VM: {r['matches_vm']}")
+              f"static work {r['sz_w']} doubles, heap-free source: {r['heap_free']}; checksum matches VM: {r['matches_vm']}")
     return 0 if r["matches_vm"] else 1
 
 
