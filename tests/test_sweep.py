@@ -54,6 +54,20 @@ def test_interrupted_sweep_resumes_with_every_case_exactly_once(base, tmp_path):
     assert third.computed == 0 and third.skipped == total and len(third.records) == total
 
 
+def test_gain_axis_scales_the_adaptation_gain_and_keeps_ids_without_it(base, tmp_path):
+    plain = plan_cases(base, SweepPlan(h=(0.1,), delay_steps=(1,), seeds=1))
+    scaled = plan_cases(base, SweepPlan(h=(0.1,), delay_steps=(1,), seeds=1, gain_scale=(0.5, 2.0),
+                                        controllers=("default", "paper-gain")))
+    assert "gain_scale" not in plain[0].key
+    g = {(c.controller, c.key["gain_scale"]): c.scenario["controller"] for c in scaled}
+    assert g[("default", 2.0)]["gamma_c"] == pytest.approx(2 * base.controller.gamma_c)
+    assert g[("paper-gain", 0.5)]["alpha"][0] == pytest.approx(0.5 * base.controller.alpha[0])
+    recs = [_rec("a", 0.1, 0, True), _rec("a", 0.1, 1, False)]
+    recs[1]["key"]["gain_scale"] = 2.0
+    labels = sorted(r["condition"] for r in stability_table(summarise(recs)))
+    assert labels == ["noise=0, M_lower=M, dd=auto", "noise=0, M_lower=M, dd=auto, gain x2"]
+
+
 def test_keyboard_interrupt_in_a_parallel_sweep_keeps_finished_cases(base, tmp_path):
     plan = SweepPlan(h=(0.2,), delay_steps=(0, 1, 2, 3, 4, 5, 6, 7), seeds=2, controllers=("fixed-zero",),
                      duration_s=6.0)

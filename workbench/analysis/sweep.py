@@ -85,6 +85,8 @@ class SweepPlan:
     noise_std:   measurement noise std (all 12 channels)
     m_lower:     lower bounds M_lower ('M', 'M_RB' or a scale of M)
     delta_d:     delta-d amplitudes; None = min(base amplitude, d_s0) (eq. (3): |delta d| <= d_s0)
+    gain_scale:  adaptation-gain multipliers (the Gamma axis): gamma_max, gamma_c of the normalised
+                 gain, or alpha of the paper's gain Gamma_i = alpha_i I, times the factor
     overrides:   extra ControllerDesign fields applied to every case (e.g. {"leakage": 1e-3})
     duration_s:  run length; None = the base scenario's
     """
@@ -96,6 +98,7 @@ class SweepPlan:
     noise_std: tuple[float, ...] | None = None
     m_lower: tuple[Any, ...] | None = None
     delta_d: tuple[int, ...] | None = None
+    gain_scale: tuple[float, ...] | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     duration_s: float | None = None
 
@@ -116,6 +119,7 @@ class SweepPlan:
                 "noise_std": None if self.noise_std is None else list(self.noise_std),
                 "m_lower": None if self.m_lower is None else list(self.m_lower),
                 "delta_d": None if self.delta_d is None else list(self.delta_d),
+                "gain_scale": None if self.gain_scale is None else list(self.gain_scale),
                 "overrides": dict(self.overrides), "duration_s": self.duration_s}
 
 
@@ -157,16 +161,20 @@ def plan_cases(base: Scenario, plan: SweepPlan) -> list[Case]:
     cases = []
     for ctrl, h, d, nz, ml in itertools.product(plan.controllers, plan.h, plan.delay_steps, noise_axis, ml_axis):
         dd_axis = plan.delta_d if plan.delta_d is not None else ("auto",)
-        for dd in dd_axis:
+        gs_axis = plan.gain_scale if plan.gain_scale is not None else (None,)
+        for dd, gs in itertools.product(dd_axis, gs_axis):
             amp = min(base.delay.amplitude, int(d)) if dd == "auto" else int(dd)
             if amp > int(d):
                 continue  # eq. (3): |delta d| <= d_s0
             for k in range(int(plan.seeds)):
                 sc = scenario_for(base, plan, float(h), int(d), float(nz), m_lower_value(ml), amp,
                                   base.noise.seed + k)
+                if gs is not None:
+                    sc = scale_gain(sc, float(gs))
                 cases.append(Case(controller=ctrl, h=float(h), d=int(d), noise_std=float(nz),
                                   m_lower=m_lower_value(ml), delta_d=dd if dd == "auto" else amp,
-                                  seed=base.noise.seed + k, scenario=sc.to_dict()))
+                                  seed=base.noise.seed + k, scenario=sc.to_dict(),
+                                  extra={} if gs is None else {"gain_scale": float(gs)}))
     return cases
 
 
@@ -183,6 +191,14 @@ def scenario_for(base: Scenario, plan: SweepPlan, h: float, d: int, noise_std: f
     if plan.duration_s is not None:
         sc = sc.replace(duration_s=float(plan.duration_s))
     return sc
+
+
+def scale_gain(sc: Scenario, factor: float) -> Scenario:
+    """The adaptation gain times ``factor``: gamma_max (capped at 2) and gamma_c of the normalised
+    gain and alpha of the paper's gain (the one not in use is inert)."""
+    c = sc.controller
+    return sc.replace(controller=c.replace(gamma_max=min(2.0, c.gamma_max * factor), gamma_c=c.gamma_c * factor,
+                                           alpha=np.asarray(c.alpha) * factor))
 
 
 def classify_case(metrics: dict[str, Any], poor_threshold_m: float = POOR_THRESHOLD_M) -> str:
@@ -305,7 +321,8 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
 
 # ------------------------------------------------------------------ summary
 def _cell_key(key: dict[str, Any]) -> tuple:
-    return (key["controller"], key["noise_std"], str(key["m_lower"]), key["delta_d"], key["h"], key["d"])
+    return (key["controller"], key["noise_std"], str(key["m_lower"]), key["delta_d"], key.get("gain_scale"),
+            key["h"], key["d"])
 
 
 def summarise(records: Iterable[dict[str, Any]], poor_threshold_m: float = POOR_THRESHOLD_M) -> list[dict[str, Any]]:
@@ -325,7 +342,8 @@ def summarise(records: Iterable[dict[str, Any]], poor_threshold_m: float = POOR_
         rms, mx = vals("rms_pos_err_last20_m"), vals("max_pos_err_maneuver_m")
         k0 = recs[0]["key"]
         cells.append({"controller": k0["controller"], "noise_std": k0["noise_std"], "m_lower": k0["m_lower"],
-                      "delta_d": k0["delta_d"], "h": k0["h"], "d": k0["d"], "T_d": k0["h"] * k0["d"],
+                      "delta_d": k0["delta_d"], "gain_scale": k0.get("gain_scale"),
+                      "h": k0["h"], "d": k0["d"], "T_d": k0["h"] * k0["d"],
                       "class": worst, "seeds": len(recs), "n_stable": classes.count("stable"),
                       "n_unstable": classes.count("unstable"),
                       "rms_pos_err_last20_m_max": max(rms) if rms else None,
@@ -335,7 +353,10 @@ def summarise(records: Iterable[dict[str, Any]], poor_threshold_m: float = POOR_
 
 
 def condition_label(cell: dict[str, Any]) -> str:
-    return f"noise={cell['noise_std']:g}, M_lower={cell['m_lower']}, dd={cell['delta_d']}"
+    lab = f"noise={cell['noise_std']:g}, M_lower={cell['m_lower']}, dd={cell['delta_d']}"
+    if cell.get("gain_scale") is not None:
+        lab += f", gain x{cell['gain_scale']:g}"
+    return lab
 
 
 def stability_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -363,12 +384,14 @@ def stability_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def compare_with(cells: list[dict[str, Any]], controller: str, reference: str = "fixed-zero") -> dict[str, Any]:
     """Cells where ``reference`` is stable but ``controller`` is not (item 6's criterion)."""
+    fields = ("noise_std", "m_lower", "delta_d", "gain_scale", "h", "d")
+
     def idx(name):
-        return {(c["noise_std"], str(c["m_lower"]), c["delta_d"], c["h"], c["d"]): c for c in cells
+        return {tuple(str(c.get(f)) if f == "m_lower" else c.get(f) for f in fields): c for c in cells
                 if c["controller"] == name}
     ref, ctl = idx(reference), idx(controller)
     common = [k for k in ref if k in ctl]
-    worse = [dict(zip(("noise_std", "m_lower", "delta_d", "h", "d"), k), ref=ref[k]["class"], got=ctl[k]["class"])
+    worse = [dict(zip(fields, k), ref=ref[k]["class"], got=ctl[k]["class"])
              for k in common if ref[k]["class"] == "stable" and ctl[k]["class"] != "stable"]
     better = [k for k in common if ref[k]["class"] != "stable" and ctl[k]["class"] == "stable"]
     return {"controller": controller, "reference": reference, "cells": len(common),

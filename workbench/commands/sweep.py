@@ -35,6 +35,8 @@ def register(sub) -> None:
     p.add_argument("--noise", default=None, help="noise std values (default: the scenario's)")
     p.add_argument("--m-lower", default=None, help="M_lower values: M, M_RB or scales of M (default: the scenario's)")
     p.add_argument("--delta-d", default=None, help="delta-d amplitudes (default: min(scenario amplitude, d_s0))")
+    p.add_argument("--gain-scale", default=None,
+                   help="adaptation-gain multipliers (the Gamma axis: gamma(d) of the default gain, alpha of paper-gain)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="controller design override for every case, e.g. --set leakage=1e-3 (repeatable)")
     p.add_argument("--duration", type=float, default=None, help="run length [s] (default: the scenario's)")
@@ -94,6 +96,7 @@ def run(args) -> int:
                      noise_std=None if args.noise is None else tuple(parse_list("--noise", args.noise)),
                      m_lower=None if args.m_lower is None else tuple(parse_list("--m-lower", args.m_lower, str)),
                      delta_d=None if args.delta_d is None else tuple(parse_list("--delta-d", args.delta_d, int)),
+                     gain_scale=None if args.gain_scale is None else tuple(parse_list("--gain-scale", args.gain_scale)),
                      overrides=parse_overrides(args.set), duration_s=args.duration)
     out = Path(args.out)
     t0 = time.perf_counter()
