@@ -275,8 +275,9 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
     jobs: worker processes (default os.cpu_count(); 1 runs in this process).
     engine: "vm" (default), or "auto"/"c" through commands.simulate.resolve_engine.  The VM is the
     default because every cell of a sweep is a different closed loop (h, D_max, variant): the
-    generated-C engine compiles once per cell, measured 20-28 s per compile against 0.1-2 s per
-    VM run, so it only pays when a cell is re-run many times.
+    generated-C engine compiles once per cell (measured 4-5 s on an idle machine, 20-28 s with
+    the cores shared) against 0.1-2 s per VM run, so it pays only for cells with many seeds or
+    long horizons (h = 0.02 s: about break-even at 3 seeds).
     stop_after: stop (as an interruption would) after this many newly computed cases -- used by
     the resume test; the finished cases stay on disk.
     """
