@@ -121,7 +121,7 @@ def influence_figure(ranking: list[dict], responses: tuple[str, ...]):
     fig, axes = plt.subplots(1, len(responses), figsize=(5 * len(responses), 3.8), squeeze=False)
     for ax, resp in zip(axes[0], responses):
         rows = sorted(ranking, key=lambda r: -abs(r["effects"][resp]["main_effect"]))
-        names = [r["variable"] for r in rows]
+        names = [f"{r['variable']} ({r['levels'][0]:g} -> {r['levels'][1]:g})" for r in rows]
         vals = [r["effects"][resp]["main_effect"] for r in rows]
         ax.barh(names[::-1], vals[::-1], color=["#c83232" if v > 0 else "#3a6dc8" for v in vals[::-1]])
         ax.axvline(0, color="k", lw=0.8)
