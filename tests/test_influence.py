@@ -53,6 +53,12 @@ def test_tiny_experiment_ranks_delay_above_jitter(case_study, tmp_path):
                             factors={"h": (0.2, 0.2), "d_s0": (0, 8), "delta_d": (0, 0), "noise_std": (0.0, 0.0),
                                      "m_lower_ratio": (1.0, 1.0), "alpha": (1.0, 1.0)})
     assert again["computed_now"] == 0
+    from workbench.analysis.maps import influence_figure
+    fig = influence_figure(res["ranking"], ("stable", "tracking_error"))
+    assert [ax.get_title() for ax in fig.axes] == ["stable", "tracking_error"]
+    assert fig.axes[0].get_yticklabels()[-1].get_text() == "d_s0 (0 -> 8)"   # largest effect on top
+    import matplotlib.pyplot as plt
+    plt.close(fig)
 
 
 @pytest.mark.slow
