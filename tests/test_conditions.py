@@ -91,3 +91,13 @@ def test_cli_exits_one_and_lists_violations(capsys):
     err = capsys.readouterr().err
     assert "(57) (2/h) M_lower - Kv > 0" in err
     assert main(["conditions", "--scenario", "paper-case-study", "--json"]) == 0
+
+
+def test_json_has_no_infinity(capsys):
+    import json
+    assert main(["conditions", "--json"]) == 0
+    text = capsys.readouterr().out
+    assert "Infinity" not in text
+    out = json.loads(text)
+    assert out["conditions"][0]["h_max"] is None          # Kp > 0 does not limit h
+    assert out["h_max"] == pytest.approx(0.73)

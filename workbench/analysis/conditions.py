@@ -57,8 +57,13 @@ class Condition:
     note: str = ""
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready; an unlimited h_max (inf) becomes None (null)."""
         return {"equation": self.equation, "name": self.name, "holds": bool(self.holds),
-                "margin": float(self.margin), "h_max": float(self.h_max), "note": self.note}
+                "margin": float(self.margin), "h_max": _finite_or_none(self.h_max), "note": self.note}
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def sym(A: np.ndarray) -> np.ndarray:
@@ -185,9 +190,10 @@ def check_conditions(h: float, Kp: np.ndarray, Kv: np.ndarray, M: np.ndarray, M_
 
 
 def summarize(h: float, conds: list[Condition]) -> dict[str, Any]:
-    """{"h", "h_max", "holds", "conditions": [...], "violated": [...]}; h_max = min over conditions."""
+    """{"h", "h_max", "holds", "conditions": [...], "violated": [...]}; h_max = min over conditions
+    (None when no condition limits h)."""
     hm = min(c.h_max for c in conds)
-    return {"h": float(h), "h_max": float(hm), "holds": all(c.holds for c in conds),
+    return {"h": float(h), "h_max": _finite_or_none(hm), "holds": all(c.holds for c in conds),
             "conditions": [c.to_dict() for c in conds],
             "violated": [c.to_dict() for c in conds if not c.holds]}
 

@@ -33,10 +33,12 @@ def run(args) -> int:
     if args.json:
         print_json(out)
     else:
-        print(f"{sc.name}: h = {out['h']:g} s, admissible h < h_max = {out['h_max']:.4g} s")
+        def fmt(v):
+            return "none" if v is None else f"{v:.4g}"
+        print(f"{sc.name}: h = {out['h']:g} s, admissible h < h_max = {fmt(out['h_max'])} s")
         for c in out["conditions"]:
             print(f"  {c['equation']:<5} {'holds   ' if c['holds'] else 'VIOLATED'} margin {c['margin']:+.4g}  "
-                  f"h_max {c['h_max']:.4g}  {c['name']}")
+                  f"h_max {fmt(c['h_max'])}  {c['name']}")
     if not out["holds"]:
         names = "; ".join(f"{c['equation']} {c['name']}" for c in out["violated"])
         print(f"uuvwb conditions: violated: {names}", file=sys.stderr)

@@ -74,7 +74,9 @@ def write_outputs(out: Path, base, plan: SweepPlan, records: list[dict], poor: f
     for ml in ml_axis:
         from ..analysis.sweep import m_lower_value
         sc = base.replace(controller=base.controller.replace(m_lower=m_lower_value(ml), **plan.overrides))
-        analytic[f"M_lower={m_lower_value(ml)}"] = scenario_conditions(sc)["h_max"]
+        hm = scenario_conditions(sc)["h_max"]
+        if hm is not None:  # None: no condition limits h
+            analytic[f"M_lower={m_lower_value(ml)}"] = hm
     ctrls = list(dict.fromkeys(c["controller"] for c in cells))
     comparisons = [compare_with(cells, c) for c in ctrls if c != "fixed-zero" and "fixed-zero" in ctrls]
     summary = {"scenario": base.name, "plan": plan.to_dict(), "poor_threshold_m": poor,
