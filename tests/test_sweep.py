@@ -153,3 +153,20 @@ def test_item6_standard_grid_default_stable_wherever_fixed_zero_is(base, tmp_pat
     res = run_sweep(base, plan, tmp_path)
     cmp = compare_with(summarise(res.records), "default")
     assert cmp["cells"] == 144 and cmp["n_worse"] == 0, cmp["worse_cells"]
+
+
+def test_boundary_figure_accepts_cells_and_h_max_rows():
+    import matplotlib.pyplot as plt
+
+    from workbench.analysis.maps import boundary_figure, heat_map_figure
+    from workbench.analysis.sweep import empirical_h_max
+    cells = summarise([_rec("a", 0.1, 0, True), _rec("a", 0.1, 1, False), _rec("a", 0.2, 0, True),
+                       _rec("a", 0.2, 1, True)])
+    f1 = boundary_figure(cells, {"M_lower=M": 0.73})
+    assert [ln.get_xdata()[0] for ln in f1.axes[0].get_lines() if ln.get_linestyle() == "--"] == [0.73]
+    f2 = boundary_figure(empirical_h_max(cells), 0.73)
+    assert f2.axes[0].get_ylabel() == "largest stable h [s]"
+    f3 = heat_map_figure(cells, "a", {"M_lower=M": 0.73})
+    assert "0.73" in f3.axes[0].get_title()
+    for f in (f1, f2, f3):
+        plt.close(f)

@@ -64,16 +64,24 @@ def heat_map_figure(cells: list[dict], controller: str, analytic_h_max: dict[str
     return fig
 
 
-def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | None = None):
+def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | float | None = None):
     """Stability boundary in the (h, T_d) plane, one panel per controller: for each condition the
     largest stable dead time T_d,max(h) = d_max(h) h (d_max: every d' <= d stable), i.e. the
     boundary h_max(T_d) read along the other axis, and the analytic h_max of (55)-(57) for each
-    M_lower as vertical dashed lines on the same axes."""
+    M_lower as vertical dashed lines on the same axes.
+
+    ``cells`` are sweep cells (``summarise``); the rows of ``empirical_h_max`` are accepted too
+    (older callers), drawn as h_max against T_d.  ``analytic_h_max``: {label: h_max} or one number."""
+    if isinstance(analytic_h_max, (int, float)):
+        analytic_h_max = {"analytic": float(analytic_h_max)}
+    if cells and "h_max" in cells[0] and "class" not in cells[0]:
+        return _h_max_rows_figure(cells, analytic_h_max)
     ctrls = list(dict.fromkeys(c["controller"] for c in cells))
     ncol = min(len(ctrls), 3) or 1
     nrow = int(np.ceil(len(ctrls) / ncol)) or 1
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow + 0.6), squeeze=False)
-    hmax_all = max(analytic_h_max.values()) if analytic_h_max else 0.0
+    finite = [v for v in (analytic_h_max or {}).values() if v is not None and np.isfinite(v)]
+    hmax_all = max(finite) if finite else 0.0
     for ax, ctrl in zip(axes.ravel(), ctrls):
         mine = [c for c in cells if c["controller"] == ctrl]
         for cond in sorted({condition_label(c) for c in mine}):
@@ -95,11 +103,11 @@ def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | None =
                 ax.plot(*zip(*cens), "^", color=line.get_color(), ms=6)
         if analytic_h_max:
             for k, (ml, v) in enumerate(sorted(analytic_h_max.items())):
-                if np.isfinite(v):
+                if v is not None and np.isfinite(v):
                     ax.axvline(v, color=f"C{k}", ls="--", lw=1, label=f"analytic h_max, {ml}: {v:.3g} s")
         ax.set_xscale("log")
         ax.set_xlim(left=min(c["h"] for c in cells) * 0.8, right=max(hmax_all, max(c["h"] for c in cells)) * 1.25)
-        ticks = sorted({c["h"] for c in cells} | {round(v, 3) for v in (analytic_h_max or {}).values() if np.isfinite(v)})
+        ticks = sorted({c["h"] for c in cells} | {round(v, 3) for v in finite})
         ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=7)
         ax.minorticks_off()
         ax.set_xlabel("h [s]")
@@ -113,6 +121,28 @@ def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | None =
     fig.suptitle("stability boundary: largest stable dead time per h (triangles: stable up to the largest d "
                  "of the grid) and the analytic h_max", fontsize=10)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
+    return fig
+
+
+def _h_max_rows_figure(rows: list[dict], analytic_h_max: dict[str, float] | None):
+    """h_max(T_d) from ``empirical_h_max`` rows: largest stable h per delay against T_d = d h_max."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    groups: dict[tuple, list] = {}
+    for r in rows:
+        if r["h_max"] is not None:
+            groups.setdefault((r["controller"], r["condition"]), []).append(r)
+    for (ctrl, cond), rr in sorted(groups.items()):
+        rr = sorted(rr, key=lambda r: r["d"])
+        ax.plot([r["h_max"] * r["d"] for r in rr], [r["h_max"] for r in rr], "o-", lw=1, ms=3, label=f"{ctrl} ({cond})")
+    for k, (ml, v) in enumerate(sorted((analytic_h_max or {}).items())):
+        if v is not None and np.isfinite(v):
+            ax.axhline(v, color=f"C{k}", ls="--", label=f"analytic h_max (55)-(57), {ml}: {v:.3g} s")
+    ax.set_xlabel("T_d = d h at the boundary [s]")
+    ax.set_ylabel("largest stable h [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, loc="best")
+    ax.set_title("stability boundary h_max(T_d)")
+    fig.tight_layout()
     return fig
 
 
