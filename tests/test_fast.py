@@ -140,3 +140,16 @@ def test_function_key_separates_what_is_compiled_from_run_time_data(short_case):
     changed = sc.replace(limits=sc.limits.replace(max_pos_err_m=1.0))
     assert function_key(changed) != function_key(sc)
     assert build_closed_loop(changed).step.serialize() != ref
+
+
+def test_chunk_forms_agree(short_case):
+    """The chained chunk (default) and the mapaccum chunk are the same computation."""
+    cl = build_closed_loop(lossy(short_case, 6))
+    U, z0 = cl.inputs()[:, :200], cl.initial_state()
+    a = fast.BufferedCall(fast.chunk_function(cl, 200, "chain"))(z0, U)
+    a = [x.copy() for x in a]
+    b = fast.BufferedCall(fast.chunk_function(cl, 200, "mapaccum"))(z0, U)
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    with pytest.raises(ValueError, match="chunk form"):
+        fast.chunk_function(cl, 10, "unrolled")

@@ -39,6 +39,7 @@ OPT_FLAGS = ("-O1", "-fPIC", "-fno-semantic-interposition")
 # mapaccum unrolls into nested groups of ``base`` calls, and each level copies every state once
 # more; a flat group is cheapest to run but slow to build (base 200: 7 s, base 50: 0.2 s)
 CHUNK_BASE = 50
+CHUNK_FORM = "chain"
 _lock = threading.Lock()
 _loaded: dict[tuple, "CompiledChunk"] = {}
 _vm_chunks: dict[tuple, ca.Function] = {}
@@ -66,17 +67,36 @@ def best_engine() -> str:
     return _engine_checked
 
 
-def chunk_function(cl: ClosedLoop, chunk: int = CHUNK) -> ca.Function:
+def chunk_function(cl: ClosedLoop, chunk: int = CHUNK, form: str | None = None) -> ca.Function:
     """``closed_loop_chunk(z0[nz], U[50 x chunk]) -> (z_end[nz], out[n_out x chunk])``:
-    ``chunk`` samples of the closed loop through ``mapaccum``, keeping only the last state."""
+    ``chunk`` samples of the closed loop, keeping only the last state.
+
+    form "chain" (default, CHUNK_FORM): the per-sample Function called ``chunk`` times in one MX
+    graph, each state handed to the next call in place; "mapaccum": ``step.mapaccum`` (nested in
+    groups of CHUNK_BASE), which accumulates every state and copies it once per nesting level.
+    Both call the same per-sample code (its body is generated once; nothing is unrolled in SX)
+    and give identical numbers; the chain measured ~10-15 % faster per sample in C (no state
+    copies, a 0.3 MB instead of 2.4 MB work array), see benchmarks/README.md.
+    """
+    form = CHUNK_FORM if form is None else form
     # ``cl.run_step``: no freeze after a fault (the runners stop at the first fault and drop
     # what follows), so a chunk does not pay a select over all of z every sample.
     step = cl.run_step if cl.run_step is not None else cl.step
-    acc = step.mapaccum("closed_loop_acc", chunk, 1, {"base": CHUNK_BASE})
     z0 = ca.MX.sym("z0", step.size1_in(0))
     U = ca.MX.sym("U", step.size1_in(1), chunk)
-    Z, O = acc(z0, U)
-    return ca.Function("closed_loop_chunk", [z0, U], [Z[:, chunk - 1], O], ["z0", "U"], ["z_end", "out"])
+    if form == "mapaccum":
+        acc = step.mapaccum("closed_loop_acc", chunk, 1, {"base": CHUNK_BASE})
+        Z, O = acc(z0, U)
+        z_end = Z[:, chunk - 1]
+    elif form == "chain":
+        z_end, outs = z0, []
+        for k in range(chunk):
+            z_end, o = step(z_end, U[:, k])
+            outs.append(o)
+        O = ca.horzcat(*outs)
+    else:
+        raise ValueError(f"chunk form must be 'chain' or 'mapaccum', got {form!r}")
+    return ca.Function("closed_loop_chunk", [z0, U], [z_end, O], ["z0", "U"], ["z_end", "out"])
 
 
 class BufferedCall:
