@@ -469,22 +469,23 @@ def main(argv: list[str] | None = None) -> int:
     sweep_case = f"sweep of {a.sweep} x {steps} steps"
     sweep = {}
     cpu_ratio = {}
-    for eng in ("c", "vm"):
-        for th in (1, a.threads):
-            reps = a.repeats if eng == "c" or a.quick else 3
-            walls, util = [], []
-            for _ in range(reps):
-                c0, w0 = time.process_time(), time.perf_counter()
-                rs = simulate_batch(scs, engine=eng, threads=th)
-                util.append((time.process_time() - c0) / (time.perf_counter() - w0))
-                walls.append(sum(r.meta["wall_time_s"] for r in rs))
-            sweep[(eng, th)] = walls
-            cpu_ratio[f"{eng}-{th}"] = statistics.median(util)  # process CPU time / wall time
-            label = f"{eng}-sweep-{'serial' if th == 1 else f'{th}-threads'}"
-            how = ("ctypes calls from Python threads (GIL released)" if eng == "c" and th > 1 else
-                   "map(n, 'thread') in the VM" if th > 1 else "one thread")
-            rows.append(row(label, sweep_case, walls, steps * a.sweep, how))
-            log(f"{label}: median {statistics.median(walls) * 1e3:.1f} ms")
+    variants = [("c", 1, "map"), ("c", a.threads, "map"), ("c", a.threads, "ctypes"), ("vm", 1, "map"),
+                ("vm", a.threads, "map")]
+    for eng, th, via in variants:
+        reps = a.repeats if eng == "c" or a.quick else 3
+        walls, util = [], []
+        for _ in range(reps):
+            c0, w0 = time.process_time(), time.perf_counter()
+            rs = simulate_batch(scs, engine=eng, threads=th, via=via)
+            util.append((time.process_time() - c0) / (time.perf_counter() - w0))
+            walls.append(sum(r.meta["wall_time_s"] for r in rs))
+        label = f"{eng}-sweep-{'serial' if th == 1 else f'{th}-threads'}" + ("-ctypes" if via == "ctypes" else "")
+        sweep[label] = walls
+        cpu_ratio[label] = statistics.median(util)  # process CPU time / wall time of the whole call
+        how = ("compiled chunk via ctypes from Python threads" if via == "ctypes" else
+               "map(n, 'thread') over the chunk" if th > 1 else "map(n) over the chunk")
+        rows.append(row(label, sweep_case, walls, steps * a.sweep, how))
+        log(f"{label}: median {statistics.median(walls) * 1e3:.1f} ms")
 
     # ---- standalone controller step
     from controller_step import controller_inputs_at, run_c_benchmark
@@ -496,15 +497,17 @@ def main(argv: list[str] | None = None) -> int:
         cstep = {"error": str(exc), "ns_median": float("nan")}
 
     med = {r["engine"]: r["median_s"] for r in rows}
+    tl = "serial" if a.threads == 1 else f"{a.threads}-threads"
     ratios = {
         "numpy_over_c": med["numpy-loop"] / med["c"],
         "casadi_loop_over_c": med["casadi-loop"] / med["c"],
         "vm_over_c": med["vm"] / med["c"],
         "c_over_flop_bound": med["c"] / bound,
-        "sweep_vm_thread_over_c": statistics.median(sweep[("vm", a.threads)]) / statistics.median(sweep[("c", a.threads)]),
-        "sweep_thread_speedup": statistics.median(sweep[("c", 1)]) / statistics.median(sweep[("c", a.threads)]),
-        "sweep_vm_thread_speedup": statistics.median(sweep[("vm", 1)]) / statistics.median(sweep[("vm", a.threads)]),
-        "sweep_vm_serial_over_c_serial": statistics.median(sweep[("vm", 1)]) / statistics.median(sweep[("c", 1)]),
+        "sweep_vm_thread_over_c": med[f"vm-sweep-{tl}"] / med[f"c-sweep-{tl}"],
+        "sweep_thread_speedup": med["c-sweep-serial"] / med[f"c-sweep-{tl}"],
+        "sweep_thread_speedup_ctypes": med["c-sweep-serial"] / med[f"c-sweep-{tl}-ctypes"],
+        "sweep_vm_thread_speedup": med["vm-sweep-serial"] / med[f"vm-sweep-{tl}"],
+        "sweep_vm_serial_over_c_serial": med["vm-sweep-serial"] / med["c-sweep-serial"],
     }
     result = {
         "rows": rows, "ratios": ratios, "controller_step_ns": cstep.get("ns_median"),

@@ -87,12 +87,12 @@ def test_library_is_cached_and_reused(short_case, tmp_path):
 
 @pytest.mark.gcc
 @needs_gcc
-@pytest.mark.parametrize("engine", ["c", "vm"])
-def test_batch_equals_single_runs(short_case, engine):
+@pytest.mark.parametrize("engine,via", [("c", "map"), ("c", "ctypes"), ("vm", "map")])
+def test_batch_equals_single_runs(short_case, engine, via):
     """map(n, "thread") over scenarios gives each scenario's own run, early stops included."""
     scs = [lossy(short_case, s) for s in (2, 5, 6, 1)]    # no fault, faults at 119, 217, 250
     scs.insert(2, short_case.replace(limits=short_case.limits.replace(max_pos_err_m=0.3)))  # another Function
-    batch = simulate_batch(scs, engine=engine, threads=2)
+    batch = simulate_batch(scs, engine=engine, threads=2, via=via)
     assert [r.meta["engine"] for r in batch] == [engine] * len(scs)
     for sc, r in zip(scs, batch):
         assert_same(r, run_closed_loop(build_closed_loop(sc), engine="vm"))

@@ -1,11 +1,13 @@
 """The generated-C engine: the closed loop at compiled speed (issue 7).
 
-The per-sample Function ``closed_loop_step`` is iterated with ``mapaccum`` over a chunk of
-``CHUNK`` samples and wrapped as ``closed_loop_chunk(z0, U) -> (z_end, out)`` (only the last
-state leaves the chunk, every step's outputs do).  That chunk is code-generated, compiled and
-loaded through the content-hashed cache of :mod:`workbench.codegen`; ``map(n, "thread")`` of the
-loaded chunk runs many scenarios at once.  Evaluation goes through ``Function.buffer()`` so no
-numpy <-> DM conversion happens per chunk.
+The per-sample Function (``ClosedLoop.run_step``: ``closed_loop_step`` without the post-fault
+freeze) is iterated over a chunk of ``CHUNK`` samples, as a chain of calls in one MX graph
+(default) or with ``mapaccum``, and wrapped as ``closed_loop_chunk(z0, U) -> (z_end, out)``
+(only the last state leaves the chunk, every step's outputs do).  That chunk is code-generated,
+compiled and loaded through the content-hashed cache of :mod:`workbench.codegen`; many
+scenarios run at once through ``map(n, "thread")`` of the loaded chunk (or, optionally, the
+compiled chunk called from Python threads through ctypes).  Single runs evaluate through
+``Function.buffer()``, so no numpy <-> DM conversion happens per chunk.
 
 Divergence and NaN detection stay inside the compiled code (the default flags keep IEEE
 semantics: no ``-ffinite-math-only``), so the C and VM engines stop at the same sample.
@@ -125,9 +127,8 @@ class BufferedCall:
 class NativeChunk:
     """Direct ``ctypes`` calls of the compiled ``closed_loop_chunk`` (same machine code as the
     ``casadi.external`` it was loaded as).  ctypes releases the GIL during each call, so Python
-    threads, each with its own work arrays, run scenarios truly in parallel; CasADi's own
-    ``map(n, "thread")`` evaluated the chunks one after the other in this build (measured: CPU
-    time = wall time with 2 threads), so the batch path threads here instead."""
+    threads, each with its own work arrays, run scenarios in parallel.  An alternative to
+    CasADi's ``map(n, "thread")`` (the default batch path); both measured the same speed-up."""
 
     def __init__(self, so_path, fname: str, f: ca.Function):
         self._dll = ctypes.CDLL(str(so_path))
@@ -252,19 +253,22 @@ def chunk_evaluator(cl: ClosedLoop, engine: str, chunk: int = CHUNK) -> Callable
 
 
 def batch_evaluator(cl: ClosedLoop, n: int, engine: str, threads: int | None,
-                    chunk: int = CHUNK) -> Callable[[np.ndarray, np.ndarray], tuple]:
+                    chunk: int = CHUNK, via: str = "map") -> Callable[[np.ndarray, np.ndarray], tuple]:
     """``(Z0[nz x n], U[50 x chunk*n]) -> (Z_end[nz x n], out[n_out x chunk*n])`` over ``n``
-    scenarios sharing ``cl.step``.  ``c``: the compiled chunk called per scenario from
-    ``threads`` Python threads (GIL released, see :class:`NativeChunk`); ``vm``: CasADi's
-    ``map(n, "thread", threads)`` of the chunk (``map(n)`` when threads <= 1)."""
+    scenarios sharing ``cl.step``: ``map(n, "thread", threads)`` of the chunk (``map(n)`` when
+    threads <= 1) -- of the compiled chunk for "c", of the VM chunk for "vm".  ``via="ctypes"``
+    (C only) calls the compiled chunk per scenario from Python threads instead
+    (:class:`NativeChunk`); both give the same numbers."""
     threads = 1 if threads is None else int(threads)
-    if engine == "c":
+    if engine == "c" and via == "ctypes":
         native = compile_chunk(cl, chunk).native
         assert native is not None
 
         def run_c(Z0, U):
             return native.run_batch(Z0, U, threads)
         return run_c
+    if via not in ("map", "ctypes"):
+        raise ValueError(f"via must be 'map' or 'ctypes', got {via!r}")
     base = _chunk(cl, engine, chunk)
     f = base.map(n, "serial") if threads <= 1 else base.map(n, "thread", threads)
     call = BufferedCall(f)

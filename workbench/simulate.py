@@ -1,12 +1,12 @@
 """Run a closed loop and collect a :class:`SimulationResult`.
 
-Engines: ``c`` runs the code-generated, compiled chunk of ``CHUNK`` samples (``mapaccum`` of the
-per-sample Function, see :mod:`workbench.fast`); ``vm`` evaluates the same chunk in the CasADi
-VM; both go chunk by chunk so that a diverged run stops early.  ``loop`` is the plain per-step
-Python path kept only as a debug/reference path.  Tests check all three agree to 1e-10.
-``auto`` picks ``c`` when a C compiler works, else ``vm`` (one warning).
-:func:`simulate_batch` runs many scenarios that share one closed-loop Function at once with
-``map(n, "thread")`` over the chunk.
+Engines: ``c`` runs the code-generated, compiled chunk of ``CHUNK`` samples (the per-sample
+Function iterated over the chunk, see :mod:`workbench.fast`); ``vm`` evaluates the same chunk in
+the CasADi VM; both go chunk by chunk so that a diverged run stops early.  ``loop`` is the
+plain per-step Python path kept only as a debug/reference path.  Tests check all three agree to 1e-10.
+``auto`` picks ``c`` when a C compiler works, else ``vm`` (one warning; ``$UUVWB_ENGINE``
+overrides).  :func:`simulate_batch` runs many scenarios that share one closed-loop Function at
+once, chunk by chunk, on several threads.
 """
 
 from __future__ import annotations
@@ -123,13 +123,15 @@ def function_key(scenario: Scenario) -> str:
 
 
 def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, engine: str = "auto",
-                   threads: int | None = None,
+                   threads: int | None = None, via: str = "map",
                    progress: Callable[[int, int], None] | None = None) -> list[SimulationResult]:
     """Simulate many scenarios; those whose closed-loop Functions are identical (same vehicle,
     design, D_max and horizon; seeds, delay draws, noise and initial state may differ) run
-    together as ``map(n, "thread", threads)`` over the chunk, chunk by chunk until every run of
+    together as ``map(n, "thread", threads)`` over the chunk (compiled for "c"; ``via="ctypes"``:
+    the compiled chunk called from Python threads), chunk by chunk until every run of
     the group has stopped.  Results come back in the order of ``scenarios``, each equal to
-    :func:`simulate` of that scenario.  ``threads`` defaults to ``os.cpu_count()``."""
+    :func:`simulate` of that scenario (``meta["wall_time_s"]`` is the group's time / its size).
+    ``threads`` defaults to ``os.cpu_count()``."""
     engine = resolve(engine)
     threads = (os.cpu_count() or 1) if threads is None else int(threads)
     scs = [apply_controller_variant(sc, variant) for sc in scenarios]
@@ -152,7 +154,7 @@ def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, e
     for (_, steps), idx in groups.items():
         cl0 = cls[idx[0]]
         chunk, n = min(CHUNK, steps), len(idx)
-        run = batch_evaluator(cl0, n, engine, threads, chunk)
+        run = batch_evaluator(cl0, n, engine, threads, chunk, via=via)
         seqs = [cls[i].sequences() for i in idx]
         Us = [cls[i].inputs(s) for i, s in zip(idx, seqs)]
         Z = np.stack([cls[i].initial_state(s) for i, s in zip(idx, seqs)], axis=1)
