@@ -25,6 +25,7 @@ import argparse
 import collections
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -350,6 +351,7 @@ def scalar_throughput(flags: tuple[str, ...]) -> float:
     subprocess.run([cc, *fl, "-fno-tree-vectorize", "-fno-tree-slp-vectorize", "-ffp-contract=off",
                     str(d / "k.c"), "-o", str(d / "k")], check=True, capture_output=True)
     out = subprocess.run([str(d / "k")], check=True, capture_output=True, text=True).stdout.split()
+    shutil.rmtree(d, ignore_errors=True)
     return float(out[0])
 
 
@@ -389,6 +391,22 @@ def sweep_scenarios(sc, n: int):
 
 
 def main(argv: list[str] | None = None) -> int:
+    keep = os.environ.get("UUVWB_CACHE")
+    try:
+        return _main(argv)
+    finally:
+        for d in _TEMP_DIRS:
+            shutil.rmtree(d, ignore_errors=True)
+        if keep is None:
+            os.environ.pop("UUVWB_CACHE", None)
+        else:
+            os.environ["UUVWB_CACHE"] = keep
+
+
+_TEMP_DIRS: list[Path] = []
+
+
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="closed-loop speed: numpy loop, CasADi loop, VM and generated C")
     ap.add_argument("--scenario", default="paper-case-study")
     ap.add_argument("--repeats", type=int, default=5)
@@ -417,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # ---- compile times: cold (private empty cache) and a cache hit, in fresh processes
     cold_root = Path(tempfile.mkdtemp(prefix="uuvwb-bench-cache-"))
+    _TEMP_DIRS.append(cold_root)
     probe = ("import sys,time,json; sys.path.insert(0, %r);"
              "from workbench.scenario import load_scenario; from workbench.closed_loop import build_closed_loop;"
              "from workbench import fast; t=time.perf_counter(); sc=load_scenario(%r)%s;"
@@ -491,7 +510,10 @@ def main(argv: list[str] | None = None) -> int:
     from controller_step import controller_inputs_at, run_c_benchmark
     try:
         f, args, n_at = controller_inputs_at(build_closed_loop(load_scenario(a.scenario)), 3)
-        cstep = run_c_benchmark(f, args, calls=20_000 if a.quick else 200_000, repeats=5 if a.quick else 9)
+        cdir = Path(tempfile.mkdtemp(prefix="uuvwb-cbench-"))
+        _TEMP_DIRS.append(cdir)
+        cstep = run_c_benchmark(f, args, calls=20_000 if a.quick else 200_000, repeats=5 if a.quick else 9,
+                                folder=cdir)
         cstep["step"] = n_at
     except (RuntimeError, IndexError, subprocess.CalledProcessError) as exc:
         cstep = {"error": str(exc), "ns_median": float("nan")}
