@@ -122,25 +122,21 @@ def gamma_of_delay(design: ControllerDesign, d):
     return ca.fmin(design.gamma_max, design.gamma_c / (d + 1) ** 2)
 
 
-def gain_update_function(design: ControllerDesign, k: ControllerConstants) -> ca.Function:
-    """eq. (50): U_{n+1} = U_n - Gamma G (G the gradient matrix of eq. (45) or a stand-in).
+def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, d, active, *, G=None, g=None):
+    """U_{n+1} of eq. (50) for a full gradient G (6 x 90) or a rank-one one G = g Phi^T.
 
-    gain = "normalized": Gamma_{i,n} = gamma(d) M_lower M_lower^T / (2 h^2 (1 + |Phi|^2)), the
-      mass-scaled, normalised, delay-aware gain of DESIGN.md section 4;
-    gain = "paper": Gamma_i = alpha_i I (eq. (43)).
-    Then leakage U <- U - leakage (U - U_0) and projection of each U_i onto the Frobenius ball of
-    radius projection_radius around U_0,i (Section 7.2).  ``active`` = 0 leaves U unchanged.
-    Inputs: U, G (6 x 90), Phi (90), d (delay in steps), active.  Output: U_next.
+    The measured stand-in of (45) is rank one, G = -2h M_lower^{-T} e Phi^T; applying the gain to
+    the factor g (6 numbers) instead of the 6 x 90 matrix saves ~3k of the loop's ~23k flops.
     """
-    U, G = ca.SX.sym("U", 6, N_PHI), ca.SX.sym("G", 6, N_PHI)
-    Phi, d, active = ca.SX.sym("Phi", N_PHI), ca.SX.sym("d"), ca.SX.sym("active")
     h, Ml = k.h, ca.DM(k.M_lower)
+    MMt = ca.DM(k.M_lower @ k.M_lower.T)
     if design.gain == "normalized":
         scale = gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, Phi)))
-        dU = -scale * ca.mtimes(ca.mtimes(Ml, Ml.T), G)
+        dU = -scale * (ca.mtimes(ca.mtimes(MMt, g), Phi.T) if G is None else ca.mtimes(MMt, G))
     else:
         alpha = np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
-        dU = -G * ca.repmat(ca.DM(alpha).T, 6, 1)
+        dU = -(ca.mtimes(g, (Phi * ca.DM(alpha)).T) if G is None else G * ca.repmat(ca.DM(alpha).T, 6, 1))
+    del Ml
     Un = U + dU
     U0 = ca.DM(k.U0)
     if design.leakage > 0:
@@ -153,12 +149,47 @@ def gain_update_function(design: ControllerDesign, k: ControllerConstants) -> ca
             nrm = ca.sqrt(ca.sumsqr(Di))
             blocks.append(U0[:, 6 * i:6 * i + 6] + Di * ca.fmin(1, R / ca.fmax(nrm, 1e-300)))
         Un = ca.horzcat(*blocks)
-    Un = ca.if_else(active > 0, Un, U)
+    return ca.if_else(active > 0, Un, U)
+
+
+def gain_update_function(design: ControllerDesign, k: ControllerConstants, *, rank_one: bool = False) -> ca.Function:
+    """eq. (50): U_{n+1} = U_n - Gamma G (G the gradient matrix of eq. (45) or a stand-in).
+
+    gain = "normalized": Gamma_{i,n} = gamma(d) M_lower M_lower^T / (2 h^2 (1 + |Phi|^2)), the
+      mass-scaled, normalised, delay-aware gain of DESIGN.md section 4;
+    gain = "paper": Gamma_i = alpha_i I (eq. (43)).
+    Then leakage U <- U - leakage (U - U_0) and projection of each U_i onto the Frobenius ball of
+    radius projection_radius around U_0,i (Section 7.2).  ``active`` = 0 leaves U unchanged.
+    Inputs: U, G (6 x 90) -- or, with ``rank_one``, g (6) with G = g Phi^T --, Phi (90),
+    d (delay in steps), active.  Output: U_next.
+    """
+    U = ca.SX.sym("U", 6, N_PHI)
+    Phi, d, active = ca.SX.sym("Phi", N_PHI), ca.SX.sym("d"), ca.SX.sym("active")
+    if rank_one:
+        g = ca.SX.sym("g", 6)
+        Un = _gain_update_expr(design, k, U, Phi, d, active, g=g)
+        return ca.Function("gain_update_rank1", [U, g, Phi, d, active], [Un],
+                           ["U", "g", "Phi", "d", "active"], ["U_next"])
+    G = ca.SX.sym("G", 6, N_PHI)
+    Un = _gain_update_expr(design, k, U, Phi, d, active, G=G)
     return ca.Function("gain_update", [U, G, Phi, d, active], [Un],
                        ["U", "G", "Phi", "d", "active"], ["U_next"])
 
 
-def measured_gradient_function(design: ControllerDesign, k: ControllerConstants) -> ca.Function:
+def _measured_factor_expr(design: ControllerDesign, k: ControllerConstants, y, ref_s, xk, ndk):
+    """(g, Phi, rho) with the stand-in gradient G = g Phi^T (see measured_gradient_function)."""
+    h, Kp = k.h, ca.DM(k.Kp)
+    MlinvT = ca.DM(np.linalg.inv(k.M_lower).T)
+    Phi = regressor_expr(xk[:6], xk[6:])
+    rho = y[6:] - ndk[:6]
+    if design.adaptation == "residual":
+        e = ndk[6:] + rho
+    else:
+        _, _, e = tracking_errors(y[:6], y[6:], ref_s[:6], ref_s[6:], Kp)
+    return -2 * h * ca.mtimes(MlinvT, e), Phi, rho
+
+
+def measured_gradient_function(design: ControllerDesign, k: ControllerConstants, *, factor: bool = False) -> ca.Function:
     """Implementable stand-ins for eq. (45), which contains the unknown p (DESIGN.md section 4).
 
     measured: G = -2h M_lower^{-T} nu~_delta(t_s) Phi(k)^T, the exact gradient of the step whose
@@ -166,19 +197,15 @@ def measured_gradient_function(design: ControllerDesign, k: ControllerConstants)
     residual: eq. (45) with h M_lower^{-1}(p - r) replaced by the measured one-step residual
               rho = nu_delta(t_s) - nu_design(k): G = -2h M_lower^{-T}(nu~_design(k) + rho) Phi(k)^T.
     Inputs: y (12) sample at t_s, ref_s (12) reference at t_s, x_hat_k (12), nd_k (12) =
-    [nu_design; nut_design] stored at step k.  Outputs: G (6 x 90), Phi (90), rho (6).
+    [nu_design; nut_design] stored at step k.  Outputs: G (6 x 90) -- or, with ``factor``, its
+    factor g (6), G = g Phi^T --, Phi (90), rho (6).
     """
-    h, Kp = k.h, ca.DM(k.Kp)
-    MlinvT = ca.DM(np.linalg.inv(k.M_lower).T)
     y, ref_s, xk, ndk = (ca.SX.sym(n, 12) for n in ("y", "ref_s", "x_hat_k", "nd_k"))
-    Phi = regressor_expr(xk[:6], xk[6:])
-    rho = y[6:] - ndk[:6]
-    if design.adaptation == "residual":
-        e = ndk[6:] + rho
-    else:
-        _, _, e = tracking_errors(y[:6], y[6:], ref_s[:6], ref_s[6:], Kp)
-    G = -2 * h * ca.mtimes(ca.mtimes(MlinvT, e), Phi.T)
-    return ca.Function("measured_gradient", [y, ref_s, xk, ndk], [G, Phi, rho],
+    g, Phi, rho = _measured_factor_expr(design, k, y, ref_s, xk, ndk)
+    if factor:
+        return ca.Function("measured_gradient_factor", [y, ref_s, xk, ndk], [g, Phi, rho],
+                           ["y", "ref_s", "x_hat_k", "nd_k"], ["g", "Phi", "rho"])
+    return ca.Function("measured_gradient", [y, ref_s, xk, ndk], [ca.mtimes(g, Phi.T), Phi, rho],
                        ["y", "ref_s", "x_hat_k", "nd_k"], ["G", "Phi", "rho"])
 
 
@@ -236,15 +263,16 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         N = 0 * N
     U_cur, rho_next, adapted = U, rho, ca.MX(0)
     if design.adaptation in ("measured", "residual"):
-        grad = measured_gradient_function(design, k)
+        grad = measured_gradient_function(design, k, factor=True)
+        upd1 = gain_update_function(design, k, rank_one=True)
         j = age + d_a  # history index of step k = s - 1 - d_a
         ok = new * (n - age - 1 - d_a >= 0) * (j <= L - 1)
-        G, Phi, rho_m = grad(y, ref_s, _select_col(Xh, j, L), _select_col(NDh, j, L))
-        U_cur = upd(U, G, Phi, age + d_a, ok)
+        g, Phi, rho_m = grad(y, ref_s, _select_col(Xh, j, L), _select_col(NDh, j, L))
+        U_cur = upd1(U, g, Phi, age + d_a, ok)
         rho_next = ca.if_else(ok, rho_m, rho)
         adapted = ok
     elif design.root_sign == "oppose-residual":
-        grad = measured_gradient_function(design.replace(adaptation="measured"), k)
+        grad = measured_gradient_function(design.replace(adaptation="measured"), k, factor=True)
         j = age + d_a
         ok = new * (n - age - 1 - d_a >= 0) * (j <= L - 1)
         _, _, rho_m = grad(y, ref_s, _select_col(Xh, j, L), _select_col(NDh, j, L))
