@@ -360,6 +360,16 @@ def condition_label(cell: dict[str, Any]) -> str:
     return lab
 
 
+def _stable_prefix(classes: dict[Any, str]) -> Any:
+    """The largest key whose every smaller-or-equal key is 'stable' (None if the smallest is not)."""
+    last = None
+    for key in sorted(classes):
+        if classes[key] != "stable":
+            break
+        last = key
+    return last
+
+
 def stability_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per controller, condition and h: the largest d with every d' <= d stable (the boundary)
     and the largest stable d anywhere in the grid (None: no stable cell)."""
@@ -371,11 +381,7 @@ def stability_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for (ctrl, cond), by_h in sorted(groups.items()):
         for h in sorted(by_h):
             ds = by_h[h]
-            boundary = None
-            for d in sorted(ds):
-                if ds[d] != "stable":
-                    break
-                boundary = d
+            boundary = _stable_prefix(ds)
             stable_ds = [d for d in ds if ds[d] == "stable"]
             rows.append({"controller": ctrl, "condition": cond, "h": h, "largest_stable_d": boundary,
                          "largest_stable_d_any": max(stable_ds) if stable_ds else None,
@@ -410,12 +416,7 @@ def empirical_h_max(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for (ctrl, cond), by_d in sorted(groups.items()):
         for d in sorted(by_d):
-            hs = by_d[d]
-            hmax = None
-            for h in sorted(hs):
-                if hs[h] != "stable":
-                    break
-                hmax = h
+            hmax = _stable_prefix(by_d[d])
             rows.append({"controller": ctrl, "condition": cond, "d": d, "h_max": hmax,
                          "T_d_at_h_max": None if hmax is None else hmax * d})
     return rows
