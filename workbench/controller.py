@@ -112,7 +112,7 @@ def control_law_function(design: ControllerDesign, k: ControllerConstants) -> ca
     dQ = Q_expr(eta1_t, nut_design) - Q_expr(eta_t, nu_t)
     diag = ca.vertcat(disc, fallback, sigma, dQ)
     return ca.Function("control_law", [xh, ref_a, ref_b, U, rho],
-                       [tau, tau1, tau2, diag, nu_design, nut_design],
+                       ca.cse([tau, tau1, tau2, diag, nu_design, nut_design]),
                        ["x_hat", "ref_a", "ref_b", "U", "rho"],
                        ["tau", "tau1", "tau2", "diag", "nu_design", "nut_design"])
 

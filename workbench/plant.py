@@ -39,4 +39,5 @@ def plant_step_function(params: VehicleParams, h: float, spec: PlantSpec) -> ca.
             k3 = f(xn + dt / 2 * k2, tau)
             k4 = f(xn + dt * k3, tau)
             xn = xn + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("plant_step", [x, tau], [xn], ["x", "tau"], ["x_next"])
+    # CSE: every RK4 stage shares one sin/cos per angle between J(eta) and g(eta)
+    return ca.Function("plant_step", [x, tau], [ca.cse(xn)], ["x", "tau"], ["x_next"])

@@ -26,7 +26,7 @@ def euler_model_step_function(M_lower: np.ndarray, h: float) -> ca.Function:
     Ml_inv = ca.DM(np.linalg.inv(M_lower))
     nu1 = nu + h * ca.mtimes(Ml_inv, r_expr(U, eta, nu) + tau)
     eta1 = eta + h * ca.mtimes(J_expr(eta), nu)
-    return ca.Function("predictor_step", [x, tau, U], [ca.vertcat(eta1, nu1)],
+    return ca.Function("predictor_step", [x, tau, U], [ca.cse(ca.vertcat(eta1, nu1))],
                        ["x", "tau", "U"], ["x_next"])
 
 

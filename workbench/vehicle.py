@@ -38,7 +38,8 @@ def attitude_map(eta):
     Singular at theta = +-90 deg; callers check ``cos(theta)`` (see ``attitude_ok``).
     """
     phi, th = eta[3], eta[4]
-    cphi, sphi, cth, tth = ca.cos(phi), ca.sin(phi), ca.cos(th), ca.tan(eta[4])
+    cphi, sphi, cth = ca.cos(phi), ca.sin(phi), ca.cos(th)
+    tth = ca.sin(th) / cth   # not ca.tan: shares sin/cos with R_zyx and g(eta) after CSE
     return ca.vertcat(
         ca.horzcat(1, sphi * tth, cphi * tth),
         ca.horzcat(0, cphi, -sphi),
