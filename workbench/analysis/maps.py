@@ -58,8 +58,8 @@ def heat_map_figure(cells: list[dict], controller: str, analytic_h_max: dict[str
         ax.set_title(title, fontsize=8)
     for ax in axes.ravel()[len(conds):]:
         ax.axis("off")
-    fig.suptitle(f"stability map: {controller}  (green stable, orange bounded-poor, red unstable; "
-                 "black line: empirical boundary)", fontsize=10)
+    fig.suptitle(f"stability map: {controller}\n(green stable, orange bounded-poor, red unstable;\n"
+                 "black line: empirical boundary)", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -118,8 +118,8 @@ def boundary_figure(cells: list[dict], analytic_h_max: dict[str, float] | float 
         ax.axis("off")
     handles, labels = axes.ravel()[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=6)
-    fig.suptitle("stability boundary: largest stable dead time per h (triangles: stable up to the largest d "
-                 "of the grid) and the analytic h_max", fontsize=10)
+    fig.suptitle("stability boundary: largest stable dead time per h\n(triangles: stable up to the largest d "
+                 "of the grid) and the analytic h_max", fontsize=9)
     fig.tight_layout(rect=(0, 0.12, 1, 1))
     return fig
 
