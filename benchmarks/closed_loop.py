@@ -22,7 +22,6 @@ times (cold / cache hit), and the standalone C benchmark of the controller step
 from __future__ import annotations
 
 import argparse
-import collections
 import json
 import os
 import shutil

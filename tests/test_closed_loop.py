@@ -46,9 +46,13 @@ def test_literal_reading_is_pinned(summaries):
 def test_summary_keys(summaries):
     keys = {"stable", "diverged_at_s", "transient_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
             "max_pos_err_maneuver_m", "max_abs_force_N", "max_abs_moment_Nm", "fallback_fraction",
-            "dropped_samples", "U_norm_final", "steps", "wall_time_s"}
+            "dropped_samples", "U_norm_final", "steps", "wall_time_s", "class"}
     for m in summaries.values():
         assert keys <= set(m)
+    # "stable" only means "did not diverge": the class tells a bounded but useless run apart
+    assert summaries["default"]["class"] == "stable"
+    assert summaries["literal"]["class"] == "unstable"
+    assert summaries["no-predictor"]["class"] in ("bounded-poor", "unstable")
 
 
 def test_rigid_body_bound_default_is_stable():

@@ -86,7 +86,6 @@ def test_fallback_60_when_discriminant_negative(case_study):
     sc = case_study
     k = controller_constants(sc.controller, sc.vehicle_params, 0, 7)
     law = control_law_function(sc.controller, k)
-    h = sc.controller.h
     eta = np.array([1, 1, 1, 0, 0, 0.0])
     e1 = np.eye(6)[0]
     ra = np.concatenate([eta - 0.5 * e1, e1])       # eta~ = 0.5 e1, eta_r_dot = e1

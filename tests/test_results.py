@@ -38,7 +38,7 @@ def test_csv_export(result, tmp_path):
 def test_transient_definition(result):
     """transient_s: the time after which |position error| stays below 5 cm until 10 s."""
     m = result.metrics()
-    t, pe = result.t, result.pos_err
+    pe = result.pos_err
     k = int(round(m["transient_s"] / 0.1))
     assert np.all(pe[k:100] < 0.05) and pe[k - 1] >= 0.05
 

@@ -128,7 +128,7 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
     The measured stand-in of (45) is rank one, G = -2h M_lower^{-T} e Phi^T; applying the gain to
     the factor g (6 numbers) instead of the 6 x 90 matrix saves ~3k of the loop's ~23k flops.
     """
-    h, Ml = k.h, ca.DM(k.M_lower)
+    h = k.h
     MMt = ca.DM(k.M_lower @ k.M_lower.T)
     if design.gain == "normalized":
         scale = gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, Phi)))
@@ -136,7 +136,6 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
     else:
         alpha = np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
         dU = -(ca.mtimes(g, (Phi * ca.DM(alpha)).T) if G is None else G * ca.repmat(ca.DM(alpha).T, 6, 1))
-    del Ml
     Un = U + dU
     U0 = ca.DM(k.U0)
     if design.leakage > 0:

@@ -209,7 +209,7 @@ def section_case_study(sc: Scenario, runs: dict[str, SimulationResult], root: Pa
     save_figure(modes_figure([runs["default"]] + [runs[v] for v in others], ["default"] + others),
                 figs / "modes_baselines.png")
     save_figure(runs["default"].plot("diagnostics"), figs / "diagnostics_default.png")
-    keys = ["stable", "diverged_at_s", "transient_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
+    keys = ["class", "diverged_at_s", "transient_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
             "max_pos_err_maneuver_m", "max_abs_force_N", "max_abs_moment_Nm", "fallback_fraction", "U_norm_final"]
     rows = []
     for v, r in runs.items():

@@ -20,6 +20,19 @@ import numpy as np
 ARRAY_FIELDS = ("t", "x", "ref", "tau", "tau_applied", "x_hat", "y", "age", "new_sample", "diag",
                 "dead", "U_norm", "pos_err", "dropped")
 MODE_NAMES = ("x [m]", "y [m]", "z [m]", "phi [rad]", "theta [rad]", "psi [rad]")
+POOR_THRESHOLD_M = 0.1   # rms position error over the last 20 s above which a bounded run is "bounded-poor"
+CLASSES = ("stable", "bounded-poor", "unstable")
+
+
+def classify(metrics: dict[str, Any], poor_threshold_m: float = POOR_THRESHOLD_M) -> str:
+    """unstable (diverged or faulted), bounded-poor (rms position error over the last 20 s above
+    the threshold, or not available), else stable (bounded and settled)."""
+    if not metrics.get("stable"):
+        return "unstable"
+    rms = metrics.get("rms_pos_err_last20_m")
+    if rms is None or not np.isfinite(rms) or rms > poor_threshold_m:
+        return "bounded-poor"
+    return "stable"
 
 
 def versions() -> dict[str, str]:
@@ -156,7 +169,7 @@ class SimulationResult:
         att_err = np.linalg.norm(self.x[:, 3:6] - self.ref[:, 3:6], axis=1)
         man = (t >= t0) & (t <= t1)
         Ufin = float(np.sqrt(np.sum(self.U_norm[-1] ** 2))) if len(self.U_norm) else None
-        return {
+        out = {
             "controller": self.meta.get("variant"),
             "scenario": sc["name"],
             "stable": self.stable,
@@ -175,6 +188,8 @@ class SimulationResult:
             "steps": int(len(t)),
             "wall_time_s": float(self.meta.get("wall_time_s", 0.0)),
         }
+        out["class"] = classify(out)
+        return out
 
     # ------------------------------------------------------------ plots
     def plot(self, kind: str = "modes"):

@@ -250,7 +250,6 @@ def _run_setting(vehicle, label, design, M_lower, reading, pts, table: _Table, m
         root_t = float(T["disc_line"][0, j]) > margin * 6 * scale_t
         root_d = float(Dd["disc_line"][0, j]) > margin * 6 * scale_d
         fb_d = float(Dd["disc_line"][0, j]) < -margin * 6 * scale_d
-        t = dict(reading=reading)
         table.add("(27)", "DeltaQ expanded (error-free, applied tau)", reading, float(T["dQ"][0, j]),
                   hf.dQ27_printed(pt, reading), hf.dQ27_corrected(pt, reading), correction=CORRECTIONS["(27)"])
         table.add("(31)", "f_DeltaQ1 with only eps_{v,n+1}", reading, float(Te["dQ"][0, j] - T["dQ"][0, j]),

@@ -40,14 +40,12 @@ import numpy as np
 
 from ..closed_loop import CONTROLLER_VARIANTS
 from ..errors import SpecError
-from ..results import atomic_write_text
+from ..results import CLASSES, POOR_THRESHOLD_M, atomic_write_text, classify
 from ..specs import Scenario
 
 # "paper-gain": the chapter's unmodified law, Gamma_i = alpha_i I (eq. (43)) without leakage or
 # projection, otherwise the default design.
 SWEEP_CONTROLLERS = CONTROLLER_VARIANTS + ("paper-gain",)
-CLASSES = ("stable", "bounded-poor", "unstable")
-POOR_THRESHOLD_M = 0.1
 METRIC_KEYS = ("stable", "fault", "diverged_at_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
                "max_pos_err_maneuver_m", "transient_s", "fallback_fraction", "U_norm_final",
                "max_prediction_error", "steps", "wall_time_s")
@@ -202,14 +200,8 @@ def scale_gain(sc: Scenario, factor: float) -> Scenario:
 
 
 def classify_case(metrics: dict[str, Any], poor_threshold_m: float = POOR_THRESHOLD_M) -> str:
-    """unstable (diverged or faulted), bounded-poor (rms error over the last 20 s above the
-    threshold, or not available), else stable."""
-    if not metrics.get("stable"):
-        return "unstable"
-    rms = metrics.get("rms_pos_err_last20_m")
-    if rms is None or not np.isfinite(rms) or rms > poor_threshold_m:
-        return "bounded-poor"
-    return "stable"
+    """unstable / bounded-poor / stable: :func:`workbench.results.classify`."""
+    return classify(metrics, poor_threshold_m)
 
 
 def run_case(scenario_dict: dict[str, Any], controller: str, engine: str) -> dict[str, Any]:
