@@ -170,3 +170,25 @@ def test_boundary_figure_accepts_cells_and_h_max_rows():
     assert "0.73" in f3.axes[0].get_title()
     for f in (f1, f2, f3):
         plt.close(f)
+
+
+def test_grouped_c_sweep_equals_vm(base, tmp_path):
+    """Cases sharing a closed-loop Function run as one generated-C batch with the VM's results."""
+    from workbench.analysis.sweep import function_groups, plan_cases, sweep_engine
+    from workbench.codegen import compiler_available
+    if not compiler_available():
+        pytest.skip("needs a C compiler")
+    plan = SweepPlan(h=(0.2,), delay_steps=(0, 3), seeds=2, controllers=("default",), noise_std=(0.0, 1e-2),
+                     duration_s=12.0)
+    cases = plan_cases(base, plan)
+    assert len(cases) == 8 and len(function_groups(cases)) == 1     # one D_max for the plan
+    assert sweep_engine("auto", cases) == "vm"                      # 8 < C_MIN_GROUP: not worth a compile
+    vm = run_sweep(base, plan, tmp_path / "vm", engine="vm", jobs=1)
+    c = run_sweep(base, plan, tmp_path / "c", engine="c", jobs=1)
+    a = {r["case_id"]: r["metrics"] for r in vm.records}
+    b = {r["case_id"]: r["metrics"] for r in c.records}
+    assert a.keys() == b.keys() and all(m["engine"] == "c" for m in b.values())
+    for k in a:
+        for name in ("stable", "rms_pos_err_last20_m", "max_pos_err_maneuver_m", "U_norm_final"):
+            x, y = a[k][name], b[k][name]
+            assert x == y or abs(x - y) <= 1e-10 * max(1.0, abs(x)), (name, x, y)

@@ -150,7 +150,7 @@ def section_stability(sc: Scenario, root: Path, data: Path, full: bool, step) ->
     else:
         plan = SweepPlan(h=(0.05, 0.1, 0.2, 0.4), delay_steps=(0, 2, 4, 8), seeds=1,
                          controllers=("default", "fixed-zero"), duration_s=30.0)
-    run = run_sweep(sc, plan, data / "sweep", engine="vm",
+    run = run_sweep(sc, plan, data / "sweep", engine="auto",
                     progress=lambda k, n: step(f"stability map {k}/{n}") if k in (n,) else None)
     cells = summarise(run.records)
     _dump(data / "sweep_cells.json", cells)

@@ -49,7 +49,7 @@ SWEEP_CONTROLLERS = CONTROLLER_VARIANTS + ("paper-gain",)
 METRIC_KEYS = ("stable", "fault", "diverged_at_s", "rms_pos_err_last20_m", "rms_att_err_last20_rad",
                "max_pos_err_maneuver_m", "transient_s", "fallback_fraction", "U_norm_final",
                "max_prediction_error", "steps", "wall_time_s")
-CASE_VERSION = 1
+CASE_VERSION = 2   # 2: one D_max per plan
 
 
 def controller_scenario(scenario: Scenario, controller: str) -> tuple[Scenario, str]:
@@ -183,7 +183,10 @@ def scenario_for(base: Scenario, plan: SweepPlan, h: float, d: int, noise_std: f
     pattern = base.delay.pattern if delta_d > 0 else "none"
     if pattern in ("none", "list") and delta_d > 0:
         pattern = "uniform"
-    dl = base.delay.replace(sensor_steps=d, amplitude=delta_d, pattern=pattern, max_steps=0)
+    # one D_max for the whole plan, so that cases differing only in d, delta-d, noise or seed share
+    # one closed-loop Function (the predictor masks the links it does not need: same results)
+    d_max = 2 * max(int(v) for v in plan.delay_steps) + base.delay.actuator_steps + 1
+    dl = base.delay.replace(sensor_steps=d, amplitude=delta_d, pattern=pattern, max_steps=d_max)
     nz = base.noise.replace(std=noise_std, seed=seed)
     sc = base.replace(controller=c, delay=dl, noise=nz)
     if plan.duration_s is not None:
@@ -222,6 +225,51 @@ def _worker(args: tuple) -> tuple[str, dict[str, Any]]:
     rec = {"case_id": case_id, "key": key, "metrics": metrics, "scenario": scenario_dict}
     atomic_write_text(Path(path), json.dumps(rec, sort_keys=True) + "\n")
     return case_id, rec
+
+
+def _group_worker(args: tuple) -> list[tuple[str, dict[str, Any]]]:
+    """Worker: one group of cases sharing a closed-loop Function, run as one generated-C batch
+    (:func:`workbench.simulate.simulate_batch`); writes and returns a record per case."""
+    items, controller = args
+    from ..simulate import simulate_batch
+    pairs = [controller_scenario(Scenario.from_dict(scd), controller) for (_, _, _, scd) in items]
+    results = simulate_batch([p[0] for p in pairs], pairs[0][1], engine="c", threads=1)
+    out = []
+    for (path, case_id, key, scd), res in zip(items, results):
+        m = res.metrics()
+        metrics = {k: m.get(k) for k in METRIC_KEYS}
+        metrics["engine"] = res.meta.get("engine")
+        metrics["peak_pos_err_m"] = float(np.max(res.pos_err)) if len(res.pos_err) else None
+        rec = {"case_id": case_id, "key": key, "metrics": metrics, "scenario": scd}
+        atomic_write_text(Path(path), json.dumps(rec, sort_keys=True) + "\n")
+        out.append((case_id, rec))
+    return out
+
+
+C_MIN_GROUP = 12   # cases per compiled Function for which generated C beats the VM (compile ~5 s vs ~0.4 s a run)
+
+
+def function_groups(cases: list[Case]) -> dict[tuple, list[Case]]:
+    """Cases grouped by the closed-loop Function they run (and their horizon)."""
+    from ..closed_loop import apply_controller_variant
+    from ..simulate import function_key
+    groups: dict[tuple, list[Case]] = {}
+    for c in cases:
+        sc, variant = controller_scenario(Scenario.from_dict(c.scenario), c.controller)
+        groups.setdefault((c.controller, function_key(apply_controller_variant(sc, variant)), sc.steps), []).append(c)
+    return groups
+
+
+def sweep_engine(engine: str, cases: list[Case]) -> str:
+    """The engine a sweep runs with: "auto" takes generated C when a compiler works and the
+    cases come in groups of at least C_MIN_GROUP per compiled Function, else the VM."""
+    if engine != "auto":
+        return engine
+    from ..commands.simulate import resolve_engine
+    if resolve_engine("auto") != "c" or not cases:
+        return "vm"
+    groups = function_groups(cases)
+    return "c" if len(cases) / len(groups) >= C_MIN_GROUP else "vm"
 
 
 def load_case_records(cases_dir: Path) -> dict[str, dict[str, Any]]:
@@ -265,11 +313,11 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
     """Run every case not yet stored in ``out/cases``; return the records of all ``cases``.
 
     jobs: worker processes (default os.cpu_count(); 1 runs in this process).
-    engine: "vm" (default), or "auto"/"c" through commands.simulate.resolve_engine.  The VM is the
-    default because every cell of a sweep is a different closed loop (h, D_max, variant): the
-    generated-C engine compiles once per cell (measured 4-5 s on an idle machine, 20-28 s with
-    the cores shared) against 0.1-2 s per VM run, so it pays only for cells with many seeds or
-    long horizons (h = 0.02 s: about break-even at 3 seeds).
+    engine: "vm", "c" or "auto" (:func:`sweep_engine`).  With "c" the cases are grouped by the
+    closed-loop Function they run (every case of a plan has the same D_max, so a group is one
+    controller, h and M_lower with all its delays, noise levels and seeds) and each group is one
+    compiled batch in a worker process; the C engine compiles once per group (~5 s), the VM
+    costs ~0.1-0.4 s a run, so "auto" takes C from C_MIN_GROUP cases per group.
     stop_after: stop (as an interruption would) after this many newly computed cases -- used by
     the resume test; the finished cases stay on disk.
     """
@@ -284,26 +332,34 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
     n_done = total - len({c.case_id for c in cases if c.case_id not in done})
     if progress:
         progress(n_done, total)
-    args = [(str(cases_dir / c.filename), c.case_id, c.key, c.scenario, c.controller, engine) for c in todo]
+    engine = sweep_engine(engine, todo)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    if engine == "c":
+        tasks = [([(str(cases_dir / c.filename), c.case_id, c.key, c.scenario) for c in group], key[0])
+                 for key, group in function_groups(todo).items()]
+        worker, args = _group_worker, tasks
+    else:
+        worker = _worker
+        args = [(str(cases_dir / c.filename), c.case_id, c.key, c.scenario, c.controller, engine) for c in todo]
     computed = 0
-    if jobs <= 1 or len(args) <= 1:
-        for a in args:
-            cid, rec = _worker(a)
+
+    def _take(result) -> None:
+        nonlocal computed
+        for cid, rec in (result if engine == "c" else [result]):
             done[cid] = rec
             computed += 1
-            if progress:
-                progress(n_done + computed, total)
+        if progress:
+            progress(n_done + computed, total)
+
+    if jobs <= 1 or len(args) <= 1:
+        for a in args:
+            _take(worker(a))
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futs = [pool.submit(_worker, a) for a in args]
+            futs = [pool.submit(worker, a) for a in args]
             try:
                 for f in as_completed(futs):
-                    cid, rec = f.result()
-                    done[cid] = rec
-                    computed += 1
-                    if progress:
-                        progress(n_done + computed, total)
+                    _take(f.result())
             except BaseException:
                 # interrupted: drop the cases not started; the running ones finish and are kept
                 pool.shutdown(wait=True, cancel_futures=True)

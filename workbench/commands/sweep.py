@@ -43,9 +43,9 @@ def register(sub) -> None:
     p.add_argument("--poor-threshold", type=float, default=POOR_THRESHOLD_M,
                    help="rms position error over the last 20 s above which a bounded run is 'bounded-poor' [m]")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--engine", default="vm",
-                   help="vm (default: each cell is a new closed loop, and compiling C per cell costs more than "
-                        "it saves), auto (generated C when available) or c")
+    p.add_argument("--engine", default="auto", choices=("auto", "c", "vm"),
+                   help="auto (default): generated C, one compiled batch per controller, h and M_lower, when "
+                        "those groups hold enough cases to repay the compile; else the CasADi VM")
     p.add_argument("--out", required=True, help="output folder (cases/ inside it make the sweep resumable)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
