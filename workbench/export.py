@@ -40,6 +40,7 @@ from .closed_loop import DEAD_REASONS, OUTPUT_FIELDS, ClosedLoop, build_closed_l
 from .codegen import OPT_FLAGS, STRICT_FLAGS, generate_sources
 from .controller import DIAG_NAMES, controller_step_function
 from .outputs import staged_dir
+from .results import POOR_THRESHOLD_M
 from .plant import plant_step_function
 from .specs import Scenario
 
@@ -317,6 +318,8 @@ int main(int argc, char **argv) {{
         print_num("U_norm_final", ufin, m > 0, 0);
         print_num("max_prediction_error", pmax, m > da, 0);
         printf("  \\"steps\\": %ld,\\n", m);
+        printf("  \\"class\\": \\"%s\\",\\n", !stable ? "unstable"
+               : (n20 > 0 && sqrt(s20p / n20) <= {POOR_THRESHOLD_M!r}) ? "stable" : "bounded-poor");
         print_num("wall_time_s", wall, 1, 1);
         printf("}}\\n");
     }}
@@ -425,7 +428,8 @@ def harness_metrics_keys() -> tuple[str, ...]:
     """The keys the harness prints (those of ``SimulationResult.metrics``)."""
     return ("controller", "scenario", "stable", "fault", "diverged_at_s", "transient_s", "rms_pos_err_last20_m",
             "rms_att_err_last20_rad", "max_pos_err_maneuver_m", "max_abs_force_N", "max_abs_moment_Nm",
-            "fallback_fraction", "dropped_samples", "U_norm_final", "max_prediction_error", "steps", "wall_time_s")
+            "fallback_fraction", "dropped_samples", "U_norm_final", "max_prediction_error", "steps", "class",
+            "wall_time_s")
 
 
 def trajectory_from_file(path: str | Path, cl: ClosedLoop) -> dict[str, np.ndarray]:
