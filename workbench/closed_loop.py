@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .controller import DIAG_NAMES, ControllerConstants, controller_constants, controller_step_function
+from .controller import (DIAG_NAMES, ControllerConstants, select_column, controller_constants,
+                         controller_step_function)
 from .plant import plant_step_function
 from .reference import reference_table
 from .sampling import SampleSequences, sample_sequences
@@ -107,13 +108,6 @@ def _all_below(v, bound):
     return ca.sum1(ca.fabs(v) < bound) >= v.shape[0]
 
 
-def _select_col(H, j, ncol):
-    out = 0
-    for i in range(ncol):
-        out = out + ca.if_else(j == i, H[:, i], ca.DM.zeros(H.shape[0]))
-    return out
-
-
 def _shift_in(H, col):
     """[col, H[:, :-1]]: push a new column into a history (newest first)."""
     return ca.horzcat(col, H[:, :-1]) if H.shape[1] > 1 else col
@@ -190,13 +184,13 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     n, x, s = P["n"], P["x"], P["s"]
     # ---- sensor link: the sample of t_{n-d} arrives; the newest sample wins
     cands = ca.horzcat(x, P["X_hist"])
-    cand = _select_col(cands, d, lay.Ls + 1) + noise
+    cand = select_column(cands, d, lay.Ls + 1) + noise
     finite = _all_below(cand, 1e12)                   # 0 for NaN/inf: the sample is skipped
     new = (drop < 0.5) * finite * (n - d > s) * (d <= lay.Ls)
     y = ca.if_else(new, cand, P["y"])
     s_new = ca.if_else(new, n - d, s)
     age = n - s_new
-    ref_s = _select_col(ca.horzcat(ref_now, P["ref_hist"]), age, lay.L + 1)
+    ref_s = select_column(ca.horzcat(ref_now, P["ref_hist"]), age, lay.L + 1)
     # ---- controller
     tau, U_next, x_hat, nd, rho_next, diag = ctrl(n, y, age, new, P["tau_hist"], P["xhat_hist"],
                                                    P["nd_hist"], ref_s, ref_a, ref_b, P["U"], P["rho"])

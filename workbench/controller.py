@@ -226,8 +226,9 @@ def ideal_gradient_function(design: ControllerDesign, k: ControllerConstants, ve
                        ["x_hat", "ref_a", "ref_b", "U", "tau2"], ["G", "Phi"])
 
 
-def _select_col(H, j, L):
-    """H[:, j] for a symbolic integer j in [0, L) (masked sum: exact, one term non-zero)."""
+def select_column(H, j, L):
+    """H[:, j] for a symbolic integer j in [0, L) (masked sum: exact, one term non-zero).
+    Shared with the closed loop's sensor link."""
     out = 0
     for i in range(L):
         out = out + ca.if_else(j == i, H[:, i], ca.DM.zeros(H.shape[0]))
@@ -266,7 +267,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         upd1 = gain_update_function(design, k, rank_one=True)
         j = age + d_a  # history index of step k = s - 1 - d_a
         ok = new * (n - age - 1 - d_a >= 0) * (j <= L - 1)
-        g, Phi, rho_m = grad(y, ref_s, _select_col(Xh, j, L), _select_col(NDh, j, L))
+        g, Phi, rho_m = grad(y, ref_s, select_column(Xh, j, L), select_column(NDh, j, L))
         U_cur = upd1(U, g, Phi, age + d_a, ok)
         rho_next = ca.if_else(ok, rho_m, rho)
         adapted = ok
@@ -274,7 +275,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         grad = measured_gradient_function(design.replace(adaptation="measured"), k, factor=True)
         j = age + d_a
         ok = new * (n - age - 1 - d_a >= 0) * (j <= L - 1)
-        _, _, rho_m = grad(y, ref_s, _select_col(Xh, j, L), _select_col(NDh, j, L))
+        _, _, rho_m = grad(y, ref_s, select_column(Xh, j, L), select_column(NDh, j, L))
         rho_next = ca.if_else(ok, rho_m, rho)
     x_hat = pred(y, Th[:, :k.D_max], N, U_cur)
     tau, _tau1, tau2, dg, nu_d, nut_d = law(x_hat, ref_a, ref_b, U_cur, rho_next)
