@@ -1,0 +1,50 @@
+"""Accuracy of the sampled plant: RK4 sub-steps n_sub against a tight adaptive integrator.
+
+Prints the max state error over the 60 s case-study input (the default controller's tau sequence,
+held over each period) for several n_sub, against scipy's DOP853 (rtol 1e-10, atol 1e-12)
+restarted at every hold switch.  This is how the default n_sub = 16 was chosen (<= 1e-6).
+
+    python benchmarks/rk4_substeps.py [--scenario NAME] [--n-sub 1,2,4,8,16,32]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from workbench.plant import plant_step_function, state_derivative_function
+from workbench.scenario import load_scenario
+from workbench.simulate import simulate
+from workbench.specs import PlantSpec
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper-case-study")
+    ap.add_argument("--n-sub", default="1,2,4,6,8,10,12,14,16,20,24,32")
+    args = ap.parse_args()
+    sc = load_scenario(args.scenario)
+    taus = simulate(sc).tau_applied
+    P, h = sc.vehicle_params, sc.controller.h
+    f = state_derivative_function(P)
+    x0 = np.concatenate([sc.eta0, sc.nu0])
+    x, ref = x0, []
+    for tau in taus:
+        sol = solve_ivp(lambda t, s: np.array(f(s, tau)).ravel(), (0.0, h), x, method="DOP853",
+                        rtol=1e-10, atol=1e-12)
+        x = sol.y[:, -1]
+        ref.append(x)
+    ref = np.array(ref)
+    print(f"{sc.name}: {len(taus)} periods of h = {h} s; max |x_rk4 - x_ref| over the run")
+    print(f"{'n_sub':>6} {'max error':>12}")
+    for ns in (int(v) for v in args.n_sub.split(",")):
+        F = plant_step_function(P, h, PlantSpec(n_sub=ns)).mapaccum(len(taus))
+        X = np.array(F(x0, taus.T)).T
+        mark = "  <- default" if ns == PlantSpec().n_sub else ""
+        print(f"{ns:>6} {np.abs(X - ref).max():12.3e}{mark}")
+
+
+if __name__ == "__main__":
+    main()
