@@ -265,8 +265,8 @@ def sweep_engine(engine: str, cases: list[Case]) -> str:
     cases come in groups of at least C_MIN_GROUP per compiled Function, else the VM."""
     if engine != "auto":
         return engine
-    from ..commands.simulate import resolve_engine
-    if resolve_engine("auto") != "c" or not cases:
+    from ..simulate import resolve
+    if resolve("auto") != "c" or not cases:
         return "vm"
     groups = function_groups(cases)
     return "c" if len(cases) / len(groups) >= C_MIN_GROUP else "vm"

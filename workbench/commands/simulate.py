@@ -27,19 +27,9 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def resolve_engine(name: str) -> str:
-    if name != "auto":
-        return name
-    try:
-        from ..fast import best_engine  # generated-C engine, when built
-    except ImportError:
-        return "vm"
-    return best_engine()
-
-
 def run(args) -> int:
     sc = load_scenario(args.scenario)
-    res = simulate(sc, args.controller, engine=resolve_engine(args.engine))
+    res = simulate(sc, args.controller, engine=args.engine)
     out = Path(args.out or Path("reports") / "simulate" / f"{sc.name}-{args.controller}")
     summary = res.metrics()
     with staged_dir(out) as tmp:
