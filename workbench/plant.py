@@ -21,23 +21,33 @@ def state_derivative_function(params: VehicleParams) -> ca.Function:
     return ca.Function("xdot", [x, tau], [xdot], ["x", "tau"], ["xdot"])
 
 
+def rk4_substep_function(params: VehicleParams, dt: float) -> ca.Function:
+    """One classical RK4 step of length ``dt`` of eqs. (1)-(2), tau held constant (SX)."""
+    f = state_derivative_function(params)
+    x, tau = ca.SX.sym("x", 12), ca.SX.sym("tau", 6)
+    k1 = f(x, tau)
+    k2 = f(x + dt / 2 * k1, tau)
+    k3 = f(x + dt / 2 * k2, tau)
+    k4 = f(x + dt * k3, tau)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # CSE: every RK4 stage shares one sin/cos per angle between J(eta) and g(eta)
+    return ca.Function("rk4_substep", [x, tau], [ca.cse(xn)], ["x", "tau"], ["x_next"])
+
+
 def plant_step_function(params: VehicleParams, h: float, spec: PlantSpec) -> ca.Function:
     """x_{n+1} = Phi_h(x_n, tau) over one sampling period with tau held constant.
 
-    rk4: ``spec.n_sub`` classical RK4 sub-steps of length h/n_sub; euler: x + h f(x, tau).
+    rk4: ``spec.n_sub`` classical RK4 sub-steps of length h/n_sub, as an MX chain of calls of
+    one SX sub-step Function (the generated C holds one sub-step body, ~5 kB of code that stays
+    in the instruction cache, instead of n_sub unrolled copies); euler: x + h f(x, tau).
     """
-    f = state_derivative_function(params)
-    x, tau = ca.SX.sym("x", 12), ca.SX.sym("tau", 6)
     if spec.integrator == "euler":
-        xn = x + h * f(x, tau)
-    else:
-        dt = h / spec.n_sub
-        xn = x
-        for _ in range(spec.n_sub):
-            k1 = f(xn, tau)
-            k2 = f(xn + dt / 2 * k1, tau)
-            k3 = f(xn + dt / 2 * k2, tau)
-            k4 = f(xn + dt * k3, tau)
-            xn = xn + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # CSE: every RK4 stage shares one sin/cos per angle between J(eta) and g(eta)
-    return ca.Function("plant_step", [x, tau], [ca.cse(xn)], ["x", "tau"], ["x_next"])
+        f = state_derivative_function(params)
+        x, tau = ca.SX.sym("x", 12), ca.SX.sym("tau", 6)
+        return ca.Function("plant_step", [x, tau], [x + h * f(x, tau)], ["x", "tau"], ["x_next"])
+    sub = rk4_substep_function(params, h / spec.n_sub)
+    x, tau = ca.MX.sym("x", 12), ca.MX.sym("tau", 6)
+    xn = x
+    for _ in range(spec.n_sub):
+        xn = sub(xn, tau)
+    return ca.Function("plant_step", [x, tau], [xn], ["x", "tau"], ["x_next"])
