@@ -122,24 +122,28 @@ def gamma_of_delay(design: ControllerDesign, d):
     return ca.fmin(design.gamma_max, design.gamma_c / (d + 1) ** 2)
 
 
-def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, d, active, *, G=None, g=None):
+def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, d, *, G=None, g=None):
     """U_{n+1} of eq. (50) for a full gradient G (6 x 90) or a rank-one one G = g Phi^T.
 
     The measured stand-in of (45) is rank one, G = -2h M_lower^{-T} e Phi^T; applying the gain to
     the factor g (6 numbers) instead of the 6 x 90 matrix saves ~3k of the loop's ~23k flops.
+    The leakage U <- U - leakage (U - U_0) is folded in:
+    (1 - leakage)(U + dU) + leakage U_0, the factor (1 - leakage) applied to the 6-vector (or the
+    scalar) of dU, so an entry of U costs 3 operations (4 where U_0 is non-zero).
     """
     h = k.h
     MMt = ca.DM(k.M_lower @ k.M_lower.T)
+    keep = 1.0 - design.leakage
     if design.gain == "normalized":
-        scale = gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, Phi)))
-        dU = -scale * (ca.mtimes(ca.mtimes(MMt, g), Phi.T) if G is None else ca.mtimes(MMt, G))
+        scale = keep * gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, Phi)))
+        dU = -(ca.mtimes(scale * ca.mtimes(MMt, g), Phi.T) if G is None else scale * ca.mtimes(MMt, G))
     else:
-        alpha = np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
+        alpha = keep * np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
         dU = -(ca.mtimes(g, (Phi * ca.DM(alpha)).T) if G is None else G * ca.repmat(ca.DM(alpha).T, 6, 1))
-    Un = U + dU
     U0 = ca.DM(k.U0)
+    Un = (keep * U + dU) if design.leakage > 0 else (U + dU)
     if design.leakage > 0:
-        Un = Un - design.leakage * (Un - U0)
+        Un = Un + ca.sparsify(ca.DM(design.leakage * k.U0))
     if design.projection_radius > 0:
         R = design.projection_radius
         blocks = []
@@ -148,7 +152,7 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
             nrm = ca.sqrt(ca.sumsqr(Di))
             blocks.append(U0[:, 6 * i:6 * i + 6] + Di * ca.fmin(1, R / ca.fmax(nrm, 1e-300)))
         Un = ca.horzcat(*blocks)
-    return ca.if_else(active > 0, Un, U)
+    return Un
 
 
 def gain_update_function(design: ControllerDesign, k: ControllerConstants, *, rank_one: bool = False) -> ca.Function:
@@ -158,21 +162,19 @@ def gain_update_function(design: ControllerDesign, k: ControllerConstants, *, ra
       mass-scaled, normalised, delay-aware gain of DESIGN.md section 4;
     gain = "paper": Gamma_i = alpha_i I (eq. (43)).
     Then leakage U <- U - leakage (U - U_0) and projection of each U_i onto the Frobenius ball of
-    radius projection_radius around U_0,i (Section 7.2).  ``active`` = 0 leaves U unchanged.
+    radius projection_radius around U_0,i (Section 7.2).
     Inputs: U, G (6 x 90) -- or, with ``rank_one``, g (6) with G = g Phi^T --, Phi (90),
-    d (delay in steps), active.  Output: U_next.
+    d (delay in steps).  Output: U_next.  A sample without adaptation does not call it
+    (controller_step wraps the call in a short-circuit ``if_else``).
     """
-    U = ca.SX.sym("U", 6, N_PHI)
-    Phi, d, active = ca.SX.sym("Phi", N_PHI), ca.SX.sym("d"), ca.SX.sym("active")
+    U, Phi, d = ca.SX.sym("U", 6, N_PHI), ca.SX.sym("Phi", N_PHI), ca.SX.sym("d")
     if rank_one:
         g = ca.SX.sym("g", 6)
-        Un = _gain_update_expr(design, k, U, Phi, d, active, g=g)
-        return ca.Function("gain_update_rank1", [U, g, Phi, d, active], [Un],
-                           ["U", "g", "Phi", "d", "active"], ["U_next"])
+        Un = _gain_update_expr(design, k, U, Phi, d, g=g)
+        return ca.Function("gain_update_rank1", [U, g, Phi, d], [Un], ["U", "g", "Phi", "d"], ["U_next"])
     G = ca.SX.sym("G", 6, N_PHI)
-    Un = _gain_update_expr(design, k, U, Phi, d, active, G=G)
-    return ca.Function("gain_update", [U, G, Phi, d, active], [Un],
-                       ["U", "G", "Phi", "d", "active"], ["U_next"])
+    Un = _gain_update_expr(design, k, U, Phi, d, G=G)
+    return ca.Function("gain_update", [U, G, Phi, d], [Un], ["U", "G", "Phi", "d"], ["U_next"])
 
 
 def _measured_factor_expr(design: ControllerDesign, k: ControllerConstants, y, ref_s, xk, ndk):
@@ -268,7 +270,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         j = age + d_a  # history index of step k = s - 1 - d_a
         ok = new * (n - age - 1 - d_a >= 0) * (j <= L - 1)
         g, Phi, rho_m = grad(y, ref_s, select_column(Xh, j, L), select_column(NDh, j, L))
-        U_cur = upd1(U, g, Phi, age + d_a, ok)
+        U_cur = ca.if_else(ok, upd1(U, g, Phi, age + d_a), U, True)  # skipped without a new sample
         rho_next = ca.if_else(ok, rho_m, rho)
         adapted = ok
     elif design.root_sign == "oppose-residual":
@@ -282,7 +284,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     U_next = U_cur
     if design.adaptation == "ideal":
         G, Phi = ideal_gradient_function(design, k, vehicle)(x_hat, ref_a, ref_b, U_cur, tau2)
-        U_next = upd(U_cur, G, Phi, N, 1)
+        U_next = upd(U_cur, G, Phi, N)
         adapted = ca.MX(1)
     diag = ca.vertcat(dg, N, delay_fault, adapted)
     return ca.Function(
