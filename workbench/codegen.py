@@ -27,7 +27,13 @@ import casadi as ca
 # Strict flags of the verification issue.  -Wno-unused-parameter is the one exception: every
 # CasADi-generated helper has the fixed signature (arg, res, iw, w, mem) whether it uses them or not.
 STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wno-unused-parameter")
-OPT_FLAGS = ("-O2", "-fPIC", "-fno-semantic-interposition")
+# Optimisation flags of every library the workbench builds (the simulation chunk, the verification
+# and export objects).  Measured with benchmarks/compile_flags.py on the case-study chunk:
+# -O2 -ftree-vectorize 5.45 us/sample, -O2 5.95, -O1 6.3, -O3 no faster; gcc 2.6 s cold.
+# -ftree-vectorize only turns the copy and element-wise loops into SSE2 (no reassociation, no
+# FMA without -march), so results equal the VM's.  No -ffinite-math-only / -ffast-math: the NaN
+# and divergence checks in the compiled step must hold.
+OPT_FLAGS = ("-O2", "-ftree-vectorize", "-fPIC", "-fno-semantic-interposition")
 
 
 class CompilerUnavailable(RuntimeError):

@@ -33,11 +33,9 @@ from . import codegen
 from .closed_loop import ClosedLoop
 
 CHUNK = 200
-# Flags of the simulation library: strict warnings (codegen.STRICT_FLAGS) plus these.  Measured on
-# the case-study chunk (benchmarks/compile_flags.py): -O1 compiles in about half the time of -O2
-# and runs as fast (within noise); -O3 runs ~15 % faster but compiles ~3x longer than -O1.  No
-# -ffinite-math-only / -ffast-math: the NaN and divergence checks in the compiled step must hold.
-OPT_FLAGS = ("-O1", "-fPIC", "-fno-semantic-interposition")
+# Flags of the simulation library: strict warnings (codegen.STRICT_FLAGS) plus the project's
+# optimisation flags (codegen.OPT_FLAGS, measured there).
+OPT_FLAGS = codegen.OPT_FLAGS
 # mapaccum unrolls into nested groups of ``base`` calls, and each level copies every state once
 # more; a flat group is cheapest to run but slow to build (base 200: 7 s, base 50: 0.2 s)
 CHUNK_BASE = 50
