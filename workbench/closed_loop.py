@@ -165,6 +165,14 @@ class ClosedLoop:
         return np.concatenate([np.asarray(parts[name], dtype=float).ravel(order="F") for name, _ in lay.blocks])
 
 
+def gain_block_norms_function() -> ca.Function:
+    """|U_i|_F for the N_REG blocks U_i (6 x 6) of U (6 x 90), as one SX Function (the MX form
+    copied every block before its dot product)."""
+    U = ca.SX.sym("U", 6, 6 * N_REG)
+    norms = ca.vertcat(*[ca.sqrt(ca.sumsqr(U[:, 6 * i:6 * i + 6])) for i in range(N_REG)])
+    return ca.Function("gain_block_norms", [U], [norms], ["U"], ["U_norm"])
+
+
 def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     """Compose plant step, sensor link and controller step into one per-sample Function
     ``closed_loop_step(z, u) -> (z_next, out)``."""
@@ -214,9 +222,8 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     z_frozen = lay.pack(frozen)
     was_dead = P["dead"] > 0
     z_next = ca.if_else(was_dead + (code > 0), z_frozen, z_alive)
-    Ublocks = [ca.sqrt(ca.sumsqr(U_next[:, 6 * i:6 * i + 6])) for i in range(N_REG)]
     out = ca.vertcat(x, tau, tau_applied, x_hat, y, age, new, diag,
-                     ca.if_else(was_dead, P["dead"], code), *Ublocks, pos_err)
+                     ca.if_else(was_dead, P["dead"], code), gain_block_norms_function()(U_next), pos_err)
     step = ca.Function("closed_loop_step", [z, u], [z_next, out], ["z", "u"], ["z_next", "out"])
     run_step = ca.Function("closed_loop_run_step", [z, u], [z_alive, out], ["z", "u"], ["z_next", "out"])
     return ClosedLoop(scenario=sc, constants=k, layout=lay, step=step, run_step=run_step)
