@@ -229,12 +229,13 @@ def ideal_gradient_function(design: ControllerDesign, k: ControllerConstants, ve
 
 
 def select_column(H, j, L):
-    """H[:, j] for a symbolic integer j in [0, L) (masked sum: exact, one term non-zero).
-    Shared with the closed loop's sensor link."""
-    out = 0
-    for i in range(L):
-        out = out + ca.if_else(j == i, H[:, i], ca.DM.zeros(H.shape[0]))
-    return out
+    """H[:, j] of a dense (rows x L) MX for a symbolic integer j: one parametric gather of the
+    column's nonzeros (rows adds and loads; the masked sum over L columns cost ~2 L rows ops).
+    j is clamped to [0, L - 1], so the value stays finite for any j; every caller uses it only
+    for j in range (the masks ``new`` / ``ok`` select it).  Shared with the closed loop's sensor link."""
+    rows = H.shape[0]
+    jc = ca.fmin(ca.fmax(j, 0), L - 1)
+    return ca.densify(H)[ca.DM(list(range(rows))) + rows * jc]
 
 
 def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k: ControllerConstants) -> ca.Function:
