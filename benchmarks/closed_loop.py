@@ -313,14 +313,19 @@ def run_flops(cl, predictor_steps: np.ndarray) -> dict:
 
 SCALAR_KERNEL = r"""
 #define _POSIX_C_SOURCE 199309L
+#include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <time.h>
 static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }
-int main(void) {
-  /* 12 independent chains of one multiply and one add: scalar throughput, not latency */
+int main(int argc, char **argv) {
+  /* argv[1]: iterations per repeat.  Prints, best of 5 each:
+     FLOP/s of 12 independent chains of one multiply and one add (scalar throughput);
+     s per operation of ONE dependent multiply-add chain (latency of a dependent op);
+     s per iteration of a dependent chain x = 0.5 + 0.3 sin x + 0.2 cos x (sincos, mul, add, mul, add) */
   volatile double seed = 1.0;
-  double a[12], m = 0.999999, c = 1e-7, best = 1e30, sum = 0;
-  long i, n = 20000000L;
+  double a[12], m = 0.999999, c = 1e-7, best = 1e30, lat = 1e30, trig = 1e30, sum = 0, x;
+  long i, n = argc > 1 ? atol(argv[1]) : 20000000L, nt = n / 20 + 1;
   int r, j;
   for (r = 0; r < 5; ++r) {
     double t0;
@@ -334,24 +339,101 @@ int main(void) {
     t0 = now() - t0;
     if (t0 < best) best = t0;
     for (j = 0; j < 12; ++j) sum += a[j];
+    x = seed;
+    t0 = now();
+    for (i = 0; i < n; ++i) x = x * m + c;
+    t0 = now() - t0;
+    if (t0 / (2.0 * n) < lat) lat = t0 / (2.0 * n);
+    sum += x;
+    x = seed * 0.5;
+    t0 = now();
+    for (i = 0; i < nt; ++i) x = 0.5 + 0.3 * sin(x) + 0.2 * cos(x);
+    t0 = now() - t0;
+    if (t0 / nt < trig) trig = t0 / nt;
+    sum += x;
   }
-  printf("%.6e %.3f\n", 24.0 * n / best, sum);
+  printf("%.6e %.6e %.6e %.3f\n", 24.0 * n / best, lat, trig, sum);
   return 0;
 }
 """
 
 
-def scalar_throughput(flags: tuple[str, ...]) -> float:
-    """FLOP/s of independent scalar multiply-add chains (no SIMD, no FMA), best of 5."""
-    cc = codegen.find_compiler()
-    d = Path(tempfile.mkdtemp(prefix="uuvwb-flops-"))
-    (d / "k.c").write_text(SCALAR_KERNEL)
-    fl = [f for f in flags if f not in ("-fPIC", "-fno-semantic-interposition")]
-    subprocess.run([cc, *fl, "-fno-tree-vectorize", "-fno-tree-slp-vectorize", "-ffp-contract=off",
-                    str(d / "k.c"), "-o", str(d / "k")], check=True, capture_output=True)
-    out = subprocess.run([str(d / "k")], check=True, capture_output=True, text=True).stdout.split()
-    shutil.rmtree(d, ignore_errors=True)
-    return float(out[0])
+class ScalarKernel:
+    """The scalar-rate kernel above, compiled once with the project flags minus vectorisation and
+    FMA (``-fno-tree-vectorize -fno-tree-slp-vectorize -ffp-contract=off``), run on demand so
+    its measurements can interleave with the timed runs (this machine is shared: its rate moves
+    by up to 2x between minutes)."""
+
+    def __init__(self, flags: tuple[str, ...]):
+        cc = codegen.find_compiler()
+        self.dir = Path(tempfile.mkdtemp(prefix="uuvwb-flops-"))
+        _TEMP_DIRS.append(self.dir)
+        (self.dir / "k.c").write_text(SCALAR_KERNEL)
+        fl = [f for f in flags if f not in ("-fPIC", "-fno-semantic-interposition", "-ftree-vectorize")]
+        subprocess.run([cc, *fl, "-fno-tree-vectorize", "-fno-tree-slp-vectorize", "-ffp-contract=off",
+                        str(self.dir / "k.c"), "-o", str(self.dir / "k"), "-lm"], check=True, capture_output=True)
+
+    def measure(self, iterations: int = 4_000_000) -> dict:
+        """{"flops_per_s", "dep_op_s", "dep_sincos_s"}: one run of the kernel (best of 5 inside)."""
+        out = subprocess.run([str(self.dir / "k"), str(iterations)], check=True, capture_output=True,
+                             text=True).stdout.split()
+        thr, lat, trig = (float(v) for v in out[:3])
+        # the trig chain is sincos + 2 dependent ops (mul, add); its sincos share is the rest
+        return {"flops_per_s": thr, "dep_op_s": lat, "dep_sincos_s": max(trig - 2 * lat, lat)}
+
+
+# latency weights of the critical-path bound: arithmetic counts one dependent op, sin/cos one
+# dependent sincos; cheaper ops (fabs, negation, comparisons, selects) count 0 -- every weight is
+# at most the real latency, so the bound stays a lower bound
+_ARITH = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_SQ, ca.OP_SQRT, ca.OP_TWICE, ca.OP_FMIN,
+          ca.OP_FMAX, ca.OP_INV, ca.OP_POW, ca.OP_CONSTPOW, ca.OP_EXP, ca.OP_LOG}
+_TRIG = {ca.OP_SIN, ca.OP_COS, ca.OP_TAN}
+
+
+def longest_paths(f: ca.Function, chain_in: int, chain_out: int, w_op: float, w_trig: float) -> np.ndarray:
+    """L[i, j]: the longest weighted dependency path of the SX Function ``f`` from element j of
+    input ``chain_in`` to element i of output ``chain_out`` (-inf without a path)."""
+    n_in = f.nnz_in(chain_in)
+    L = np.full((f.nnz_out(chain_out), n_in), -np.inf)
+    for j in range(n_in):
+        ready: dict[int, float] = {}
+        for k in range(f.n_instructions()):
+            op = f.instruction_id(k)
+            if op == ca.OP_INPUT:
+                i_in, nz = f.instruction_input(k)[0], f.instruction_input(k)[1]
+                ready[f.instruction_output(k)[0]] = 0.0 if (i_in == chain_in and nz == j) else -np.inf
+            elif op in (ca.OP_CONST, ca.OP_PARAMETER):
+                ready[f.instruction_output(k)[0]] = -np.inf
+            elif op == ca.OP_OUTPUT:
+                o, nz = f.instruction_output(k)[0], f.instruction_output(k)[1]
+                if o == chain_out:
+                    L[nz, j] = ready[f.instruction_input(k)[0]]
+            else:
+                t = max(ready[i] for i in f.instruction_input(k) if i >= 0)
+                ready[f.instruction_output(k)[0]] = t + (w_op if op in _ARITH else w_trig if op in _TRIG else 0.0)
+    return L
+
+
+def chain_critical_path(L: np.ndarray, repeats: int) -> float:
+    """Longest path through ``repeats`` chained calls x <- f(x) (max-plus products of L)."""
+    r = np.zeros(L.shape[1])
+    for _ in range(repeats):
+        r = np.max(L + r[None, :], axis=1)
+    return float(np.max(r))
+
+
+def plant_chain_bound(cl, steps: int, kern: dict) -> dict:
+    """The critical-path lower bound of a run: the state x_{n+1} = plant(x_n, tau_n) is one chain
+    of ``steps`` x n_sub RK4 sub-steps, whatever the controller does, so no schedule can finish
+    before its longest dependency path (weighted by measured latencies) has been walked."""
+    funcs = {g.name(): g for g in cl.run_step.find_functions()}
+    sub = funcs.get("rk4_substep")
+    if sub is None:
+        return {"path_s": float("nan")}
+    L = longest_paths(sub, 0, 0, kern["dep_op_s"], kern["dep_sincos_s"])
+    n_sub = cl.scenario.plant.n_sub
+    total = chain_critical_path(L, steps * n_sub)
+    return {"path_s": total, "substeps": steps * n_sub, "per_substep_s": float(np.max(L))}
 
 
 # ====================================================================== timing helpers
@@ -477,10 +559,18 @@ def _main(argv: list[str] | None = None) -> int:
              row("vm+overhead", case, ts_vm, steps, "(c) including input/result assembly"),
              row("c+overhead", case, ts_c, steps, "(d) including input/result assembly")]
 
-    # ---- FLOP bound
+    # ---- FLOP bound and critical-path bound, the kernel interleaved with C runs
     fl = run_flops(cl, res_vm.diag[:, 4])
-    thr = scalar_throughput(tuple(codegen.STRICT_FLAGS) + tuple(flags))
+    kernel = ScalarKernel(tuple(codegen.STRICT_FLAGS) + tuple(flags))
+    kern_runs, walls_c2 = [], []
+    for _ in range(a.repeats):
+        kern_runs.append(kernel.measure(400_000 if a.quick else 4_000_000))
+        walls_c2.append(run_closed_loop(cl, engine="c").meta["wall_time_s"])
+    kern = {k: statistics.median(r[k] for r in kern_runs) for k in kern_runs[0]}
+    thr = kern["flops_per_s"]
     bound = fl["total"] / thr
+    chain = plant_chain_bound(cl, int(res_vm.x.shape[0]) - 1, kern)
+    rows.append(row("c-paired", case, walls_c2, steps, "(d) again, each repeat right after a kernel run"))
 
     # ---- sweep: (c) and (d), serial and threaded
     scs = sweep_scenarios(sc, a.sweep)
@@ -523,7 +613,8 @@ def _main(argv: list[str] | None = None) -> int:
         "numpy_over_c": med["numpy-loop"] / med["c"],
         "casadi_loop_over_c": med["casadi-loop"] / med["c"],
         "vm_over_c": med["vm"] / med["c"],
-        "c_over_flop_bound": med["c"] / bound,
+        "c_over_flop_bound": med["c-paired"] / bound,
+        "c_over_critical_path_bound": med["c-paired"] / chain["path_s"],
         "sweep_vm_thread_over_c": med[f"vm-sweep-{tl}"] / med[f"c-sweep-{tl}"],
         "sweep_thread_speedup": med["c-sweep-serial"] / med[f"c-sweep-{tl}"],
         "sweep_thread_speedup_ctypes": med["c-sweep-serial"] / med[f"c-sweep-{tl}-ctypes"],
@@ -533,6 +624,7 @@ def _main(argv: list[str] | None = None) -> int:
     result = {
         "rows": rows, "ratios": ratios, "controller_step_ns": cstep.get("ns_median"),
         "controller_step": cstep, "flops": fl, "scalar_flops_per_s": thr, "flop_bound_s": bound,
+        "kernel": kern, "kernel_runs": kern_runs, "critical_path": chain,
         "compile": compile_times, "load_average": os.getloadavg(), "sweep_cpu_over_wall": cpu_ratio, "numpy_matches": bool(np_ok), "numpy_max_abs_diff": np_err,
         "c_vs_vm_max_abs_diff": same_c_vm, "flags": list(flags), "threads": a.threads,
         "quick": a.quick, "scenario": sc.name, "steps": steps, "cpu_count": os.cpu_count(),
@@ -548,6 +640,11 @@ def _main(argv: list[str] | None = None) -> int:
     print(f"\nFLOPs per run {fl['total'] / 1e6:.2f} M ({fl['per_step_without_predictor']} a step + "
           f"{fl['predictor_link']} per predictor link, {fl['predictor_links']:.0f} links); scalar throughput "
           f"{thr / 1e9:.2f} GFLOP/s -> bound {bound * 1e3:.2f} ms")
+    tr = [r["flops_per_s"] / 1e9 for r in kern_runs]
+    print(f"  (kernel runs interleaved with the c-paired repeats: {min(tr):.2f}-{max(tr):.2f} GFLOP/s; dependent op "
+          f"{kern['dep_op_s'] * 1e9:.2f} ns, dependent sincos {kern['dep_sincos_s'] * 1e9:.1f} ns)")
+    print(f"critical path of the plant chain ({chain.get('substeps', 0)} RK4 sub-steps of "
+          f"{chain.get('per_substep_s', float('nan')) * 1e9:.0f} ns): {chain['path_s'] * 1e3:.2f} ms")
     for k, v in ratios.items():
         print(f"  {k:28s} {v:8.2f}")
     print(f"controller step (standalone C, d = 3): {cstep.get('ns_median', float('nan')):.0f} ns/call "
