@@ -42,6 +42,7 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 from workbench import codegen, fast  # noqa: E402
+from workbench.controller import DIAG_NAMES  # noqa: E402
 from workbench.closed_loop import ALIVE, ATTITUDE_FAULT, DELAY_FAULT, DIVERGED, build_closed_loop  # noqa: E402
 from workbench.scenario import load_scenario  # noqa: E402
 from workbench.simulate import CHUNK, run_closed_loop, simulate_batch  # noqa: E402
@@ -268,16 +269,36 @@ _MX_FREE = {ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER, ca.OP_ASSIG
             ca.OP_PROJECT, ca.OP_SPARSITY_CAST}
 
 
-def sx_flops(f: ca.Function) -> int:
-    """Arithmetic operations of an SX Function (every unary/binary op counts 1)."""
-    return sum(1 for k in range(f.n_instructions()) if f.instruction_id(k) not in _NOT_FLOPS)
+def _is_flop(op: int) -> bool:
+    return op not in _NOT_FLOPS
 
 
-def mx_flops(f: ca.Function, skip: frozenset[str] = frozenset()) -> int:
+def _is_sin(op: int) -> bool:
+    return op == ca.OP_SIN
+
+
+def _is_cos(op: int) -> bool:
+    return op == ca.OP_COS
+
+
+def sx_flops(f: ca.Function, pred=_is_flop) -> int:
+    """Operations of an SX Function for which ``pred(op)`` holds (default: every unary/binary
+    arithmetic op counts 1)."""
+    return sum(1 for k in range(f.n_instructions()) if pred(f.instruction_id(k)))
+
+
+def sx_sincos_calls(f: ca.Function) -> int:
+    """libm calls for sin/cos of an SX Function: gcc merges sin x and cos x of one argument into
+    one sincos call, and every angle here needs both, so max(#sin, #cos)."""
+    return max(sx_flops(f, _is_sin), sx_flops(f, _is_cos))
+
+
+def mx_flops(f: ca.Function, skip: frozenset[str] = frozenset(), sx_count=sx_flops) -> int:
     """Arithmetic operations of an MX Function, calls expanded (Switch branches and the
-    Functions named in ``skip`` counted 0: the caller adds them with their real multiplicity)."""
+    Functions named in ``skip`` counted 0: the caller adds them with their real multiplicity).
+    ``sx_count`` counts an SX Function (default: its FLOPs; MX-level ops count only then)."""
     if f.is_a("SXFunction"):
-        return sx_flops(f)
+        return sx_count(f)
     if not f.is_a("MXFunction"):
         return 0
     total = 0
@@ -289,7 +310,9 @@ def mx_flops(f: ca.Function, skip: frozenset[str] = frozenset()) -> int:
         if op == ca.OP_CALL:
             g = e.which_function()
             if g.name() not in skip and g.class_name() != "Switch":
-                total += mx_flops(g, skip)
+                total += mx_flops(g, skip, sx_count)
+        elif sx_count is not sx_flops:
+            continue
         elif op == ca.OP_MTIMES:
             a, b = e.dep(1), e.dep(2)
             total += 2 * a.size1() * a.size2() * b.size2()
@@ -298,17 +321,35 @@ def mx_flops(f: ca.Function, skip: frozenset[str] = frozenset()) -> int:
     return total
 
 
-def run_flops(cl, predictor_steps: np.ndarray) -> dict:
-    """FLOPs of a run: every closed-loop step plus, per step, the predictor links it executed."""
+def _switch_true_branch(step: ca.Function, inner: str) -> ca.Function | None:
+    """The "true" branch of the Switch (short-circuit if_else) whose branch calls ``inner``."""
+    for g in step.find_functions():
+        if g.class_name() == "Switch":
+            branch = {h.name(): h for h in g.find_functions(1)}
+            if inner in branch and "f_true" in branch:
+                return branch["f_true"]
+    return None
+
+
+def run_flops(cl, predictor_steps: np.ndarray, adapted: np.ndarray) -> dict:
+    """FLOPs of a run: every closed-loop step, plus the predictor links each step executed, plus
+    the adaptation (the short-circuit branch with the gain update (50)) at the steps it ran.
+    Also the libm sincos calls, counted the same way."""
     step = cl.run_step if cl.run_step is not None else cl.step   # what the chunk runs
     funcs = {g.name(): g for g in step.find_functions()}
-    base = mx_flops(step)
-    link = sx_flops(funcs["predictor_step"])
     n_links = float(np.sum(np.minimum(predictor_steps, cl.constants.D_max)))
-    per = {name: sx_flops(g) for name, g in funcs.items() if g.is_a("SXFunction")}
-    return {"per_step_without_predictor": base, "predictor_link": link, "predictor_links": n_links,
-            "steps": int(predictor_steps.size), "total": base * predictor_steps.size + link * n_links,
-            "sx_functions": per}
+    n_adapt = float(np.sum(adapted > 0))
+    branch = _switch_true_branch(step, "gain_update_rank1")
+    out = {"predictor_links": n_links, "adaptations": n_adapt, "steps": int(predictor_steps.size),
+           "sx_functions": {name: sx_flops(g) for name, g in funcs.items() if g.is_a("SXFunction")}}
+    for key, count in (("", sx_flops), ("sincos_", sx_sincos_calls)):
+        base = mx_flops(step, sx_count=count)
+        link = count(funcs["predictor_step"])
+        adapt = mx_flops(branch, sx_count=count) if branch is not None else 0
+        out.update({f"{key}per_step_without_predictor": base, f"{key}predictor_link": link,
+                    f"{key}adaptation": adapt,
+                    f"{key}total": base * predictor_steps.size + link * n_links + adapt * n_adapt})
+    return out
 
 
 SCALAR_KERNEL = r"""
@@ -322,9 +363,11 @@ int main(int argc, char **argv) {
   /* argv[1]: iterations per repeat.  Prints, best of 5 each:
      FLOP/s of 12 independent chains of one multiply and one add (scalar throughput);
      s per operation of ONE dependent multiply-add chain (latency of a dependent op);
-     s per iteration of a dependent chain x = 0.5 + 0.3 sin x + 0.2 cos x (sincos, mul, add, mul, add) */
+     s per iteration of a dependent chain x = 0.5 + 0.3 sin x + 0.2 cos x (sincos, mul, add, mul, add);
+     s per iteration of 4 independent such chains (sincos throughput) */
   volatile double seed = 1.0;
-  double a[12], m = 0.999999, c = 1e-7, best = 1e30, lat = 1e30, trig = 1e30, sum = 0, x;
+  double a[12], m = 0.999999, c = 1e-7, best = 1e30, lat = 1e30, trig = 1e30, trig4 = 1e30, sum = 0, x;
+  double y0, y1, y2, y3;
   long i, n = argc > 1 ? atol(argv[1]) : 20000000L, nt = n / 20 + 1;
   int r, j;
   for (r = 0; r < 5; ++r) {
@@ -351,8 +394,17 @@ int main(int argc, char **argv) {
     t0 = now() - t0;
     if (t0 / nt < trig) trig = t0 / nt;
     sum += x;
+    y0 = seed * 0.1; y1 = seed * 0.2; y2 = seed * 0.3; y3 = seed * 0.4;
+    t0 = now();
+    for (i = 0; i < nt; ++i) {
+      y0 = 0.5 + 0.3 * sin(y0) + 0.2 * cos(y0); y1 = 0.5 + 0.3 * sin(y1) + 0.2 * cos(y1);
+      y2 = 0.5 + 0.3 * sin(y2) + 0.2 * cos(y2); y3 = 0.5 + 0.3 * sin(y3) + 0.2 * cos(y3);
+    }
+    t0 = now() - t0;
+    if (t0 / (4.0 * nt) < trig4) trig4 = t0 / (4.0 * nt);
+    sum += y0 + y1 + y2 + y3;
   }
-  printf("%.6e %.6e %.6e %.3f\n", 24.0 * n / best, lat, trig, sum);
+  printf("%.6e %.6e %.6e %.6e %.3f\n", 24.0 * n / best, lat, trig, trig4, sum);
   return 0;
 }
 """
@@ -374,12 +426,15 @@ class ScalarKernel:
                         str(self.dir / "k.c"), "-o", str(self.dir / "k"), "-lm"], check=True, capture_output=True)
 
     def measure(self, iterations: int = 4_000_000) -> dict:
-        """{"flops_per_s", "dep_op_s", "dep_sincos_s"}: one run of the kernel (best of 5 inside)."""
+        """{"flops_per_s", "dep_op_s", "dep_sincos_s", "sincos_s"}: one run of the kernel (best of 5
+        inside); sincos_s is the throughput cost of one sincos call (independent calls)."""
         out = subprocess.run([str(self.dir / "k"), str(iterations)], check=True, capture_output=True,
                              text=True).stdout.split()
-        thr, lat, trig = (float(v) for v in out[:3])
-        # the trig chain is sincos + 2 dependent ops (mul, add); its sincos share is the rest
-        return {"flops_per_s": thr, "dep_op_s": lat, "dep_sincos_s": max(trig - 2 * lat, lat)}
+        thr, lat, trig, trig4 = (float(v) for v in out[:4])
+        # the trig chain is sincos + 2 dependent ops (mul, add); its sincos share is the rest.
+        # An independent chain spends 4 flops besides its sincos.
+        return {"flops_per_s": thr, "dep_op_s": lat, "dep_sincos_s": max(trig - 2 * lat, lat),
+                "sincos_s": max(trig4 - 4.0 / thr, 1.0 / thr)}
 
 
 # latency weights of the critical-path bound: arithmetic counts one dependent op, sin/cos one
@@ -535,11 +590,23 @@ def _main(argv: list[str] | None = None) -> int:
     # ---- one run: (c) VM and (d) C through the simulate machinery.  The rows time the
     # engine (meta wall_time_s: the chunk loop); the "+overhead" rows add building the inputs
     # and the result object around it.
+    # Blocks of (scalar kernel, 3 C runs, 1 VM run): on this shared machine the speed of a core
+    # moves by up to 2x between seconds (a busy sibling hyper-thread), so the ratios are taken
+    # per block -- C against the kernel and the VM measured in the same few hundred ms -- and
+    # their median reported.
+    kernel = ScalarKernel(tuple(codegen.STRICT_FLAGS) + tuple(flags))
+    kern_iters = 400_000 if a.quick else 4_000_000
     run_closed_loop(cl, engine="c")                       # load the library once
     ts_c, res_c = timed(lambda: run_closed_loop(cl, engine="c"), a.repeats)
-    walls_c = [run_closed_loop(cl, engine="c").meta["wall_time_s"] for _ in range(a.repeats)]
     ts_vm, res_vm = timed(lambda: run_closed_loop(cl, engine="vm"), a.repeats)
-    walls_vm = [run_closed_loop(cl, engine="vm").meta["wall_time_s"] for _ in range(a.repeats)]
+    kern_runs, walls_c, walls_vm, blocks = [], [], [], []
+    for _ in range(a.repeats):
+        kern_runs.append(kernel.measure(kern_iters))
+        wc = [run_closed_loop(cl, engine="c").meta["wall_time_s"] for _ in range(3)]
+        wv = run_closed_loop(cl, engine="vm").meta["wall_time_s"]
+        walls_c += wc
+        walls_vm.append(wv)
+        blocks.append({"c_s": statistics.median(wc), "vm_s": wv, **kern_runs[-1]})
     same_c_vm = max(float(np.max(np.abs(getattr(res_c, f) - getattr(res_vm, f))))
                     for f in ("x", "tau", "x_hat", "diag", "U_norm"))
     log(f"C vs VM max |diff| = {same_c_vm:.3g}")
@@ -559,18 +626,16 @@ def _main(argv: list[str] | None = None) -> int:
              row("vm+overhead", case, ts_vm, steps, "(c) including input/result assembly"),
              row("c+overhead", case, ts_c, steps, "(d) including input/result assembly")]
 
-    # ---- FLOP bound and critical-path bound, the kernel interleaved with C runs
-    fl = run_flops(cl, res_vm.diag[:, 4])
-    kernel = ScalarKernel(tuple(codegen.STRICT_FLAGS) + tuple(flags))
-    kern_runs, walls_c2 = [], []
-    for _ in range(a.repeats):
-        kern_runs.append(kernel.measure(400_000 if a.quick else 4_000_000))
-        walls_c2.append(run_closed_loop(cl, engine="c").meta["wall_time_s"])
+    # ---- FLOP bound and critical-path bound (kernel runs before and after the C rows)
+    fl = run_flops(cl, res_vm.diag[:, DIAG_NAMES.index("predictor_steps")], res_vm.diag[:, DIAG_NAMES.index("adapted")])
     kern = {k: statistics.median(r[k] for r in kern_runs) for k in kern_runs[0]}
     thr = kern["flops_per_s"]
     bound = fl["total"] / thr
-    chain = plant_chain_bound(cl, int(res_vm.x.shape[0]) - 1, kern)
-    rows.append(row("c-paired", case, walls_c2, steps, "(d) again, each repeat right after a kernel run"))
+    # the same count with each libm sincos call at its measured throughput cost instead of the
+    # 2 flops (sin, cos) the plain count gives it
+    bound_trig = (fl["total"] - 2 * fl["sincos_total"]) / thr + fl["sincos_total"] * kern["sincos_s"]
+    chain_steps = int(res_vm.x.shape[0]) - 1
+    chain = plant_chain_bound(cl, chain_steps, kern)
 
     # ---- sweep: (c) and (d), serial and threaded
     scs = sweep_scenarios(sc, a.sweep)
@@ -612,9 +677,13 @@ def _main(argv: list[str] | None = None) -> int:
     ratios = {
         "numpy_over_c": med["numpy-loop"] / med["c"],
         "casadi_loop_over_c": med["casadi-loop"] / med["c"],
-        "vm_over_c": med["vm"] / med["c"],
-        "c_over_flop_bound": med["c-paired"] / bound,
-        "c_over_critical_path_bound": med["c-paired"] / chain["path_s"],
+        "vm_over_c": statistics.median(b["vm_s"] / b["c_s"] for b in blocks),
+        "c_over_flop_bound": statistics.median(b["c_s"] * b["flops_per_s"] / fl["total"] for b in blocks),
+        "c_over_flop_bound_sincos_at_cost": statistics.median(
+            b["c_s"] / ((fl["total"] - 2 * fl["sincos_total"]) / b["flops_per_s"] + fl["sincos_total"] * b["sincos_s"])
+            for b in blocks),
+        "c_over_critical_path_bound": statistics.median(b["c_s"] / plant_chain_bound(cl, chain_steps, b)["path_s"]
+                                                        for b in blocks),
         "sweep_vm_thread_over_c": med[f"vm-sweep-{tl}"] / med[f"c-sweep-{tl}"],
         "sweep_thread_speedup": med["c-sweep-serial"] / med[f"c-sweep-{tl}"],
         "sweep_thread_speedup_ctypes": med["c-sweep-serial"] / med[f"c-sweep-{tl}-ctypes"],
@@ -624,7 +693,8 @@ def _main(argv: list[str] | None = None) -> int:
     result = {
         "rows": rows, "ratios": ratios, "controller_step_ns": cstep.get("ns_median"),
         "controller_step": cstep, "flops": fl, "scalar_flops_per_s": thr, "flop_bound_s": bound,
-        "kernel": kern, "kernel_runs": kern_runs, "critical_path": chain,
+        "flop_bound_sincos_at_cost_s": bound_trig,
+        "kernel": kern, "blocks": blocks, "critical_path": chain,
         "compile": compile_times, "load_average": os.getloadavg(), "sweep_cpu_over_wall": cpu_ratio, "numpy_matches": bool(np_ok), "numpy_max_abs_diff": np_err,
         "c_vs_vm_max_abs_diff": same_c_vm, "flags": list(flags), "threads": a.threads,
         "quick": a.quick, "scenario": sc.name, "steps": steps, "cpu_count": os.cpu_count(),
@@ -638,11 +708,15 @@ def _main(argv: list[str] | None = None) -> int:
         print(f"{r['engine']:22s} {r['case']:34s} {r['median_s'] * 1e3:8.2f}ms {r['min_s'] * 1e3:8.2f}ms "
               f"{r['max_s'] * 1e3:8.2f}ms {r['spread'] * 100:6.0f}% {r['us_per_step']:9.2f}")
     print(f"\nFLOPs per run {fl['total'] / 1e6:.2f} M ({fl['per_step_without_predictor']} a step + "
-          f"{fl['predictor_link']} per predictor link, {fl['predictor_links']:.0f} links); scalar throughput "
-          f"{thr / 1e9:.2f} GFLOP/s -> bound {bound * 1e3:.2f} ms")
+          f"{fl['predictor_link']} per predictor link x {fl['predictor_links']:.0f} links + {fl['adaptation']} per "
+          f"adaptation x {fl['adaptations']:.0f}); scalar throughput {thr / 1e9:.2f} GFLOP/s -> bound "
+          f"{bound * 1e3:.2f} ms")
     tr = [r["flops_per_s"] / 1e9 for r in kern_runs]
-    print(f"  (kernel runs interleaved with the c-paired repeats: {min(tr):.2f}-{max(tr):.2f} GFLOP/s; dependent op "
-          f"{kern['dep_op_s'] * 1e9:.2f} ns, dependent sincos {kern['dep_sincos_s'] * 1e9:.1f} ns)")
+    print(f"  (kernel runs, one per block of C and VM runs: {min(tr):.2f}-{max(tr):.2f} GFLOP/s; dependent op "
+          f"{kern['dep_op_s'] * 1e9:.2f} ns, sincos {kern['sincos_s'] * 1e9:.1f} ns a call, dependent "
+          f"{kern['dep_sincos_s'] * 1e9:.1f} ns)")
+    print(f"sincos calls per run {fl['sincos_total']:.0f} ({fl['sincos_per_step_without_predictor']} a step); with "
+          f"each at its measured cost the bound is {bound_trig * 1e3:.2f} ms")
     print(f"critical path of the plant chain ({chain.get('substeps', 0)} RK4 sub-steps of "
           f"{chain.get('per_substep_s', float('nan')) * 1e9:.0f} ns): {chain['path_s'] * 1e3:.2f} ms")
     for k, v in ratios.items():
