@@ -1,4 +1,5 @@
-"""Accuracy of the sampled plant: RK4 sub-steps n_sub against a tight adaptive integrator.
+"""Accuracy of the sampled plant: RK4 sub-steps n_sub against a tight adaptive integrator,
+for the default quaternion-attitude RK4 and the Euler-angle RK4.
 
 Prints the max state error over the 60 s case-study input (the default controller's tau sequence,
 held over each period) for several n_sub, against scipy's DOP853 (rtol 1e-10, atol 1e-12)
@@ -38,12 +39,16 @@ def main() -> None:
         ref.append(x)
     ref = np.array(ref)
     print(f"{sc.name}: {len(taus)} periods of h = {h} s; max |x_rk4 - x_ref| over the run")
-    print(f"{'n_sub':>6} {'max error':>12}")
+    kinds = ("rk4", "rk4-euler-angles")
+    print(f"{'n_sub':>6} " + " ".join(f"{k:>18}" for k in kinds))
     for ns in (int(v) for v in args.n_sub.split(",")):
-        F = plant_step_function(P, h, PlantSpec(n_sub=ns)).mapaccum(len(taus))
-        X = np.array(F(x0, taus.T)).T
+        errs = []
+        for kind in kinds:
+            F = plant_step_function(P, h, PlantSpec(integrator=kind, n_sub=ns)).mapaccum(len(taus))
+            X = np.array(F(x0, taus.T)).T
+            errs.append(np.abs(X - ref).max())
         mark = "  <- default" if ns == PlantSpec().n_sub else ""
-        print(f"{ns:>6} {np.abs(X - ref).max():12.3e}{mark}")
+        print(f"{ns:>6} " + " ".join(f"{e:18.3e}" for e in errs) + mark)
 
 
 if __name__ == "__main__":

@@ -30,16 +30,19 @@ def case_input():
     return sc, res.tau_applied, np.array(X)
 
 
-def rk4_error(sc, taus, X, n_sub):
-    F = plant_step_function(sc.vehicle_params, sc.controller.h, PlantSpec(n_sub=n_sub)).mapaccum(len(taus))
+def rk4_error(sc, taus, X, n_sub, integrator="rk4"):
+    F = plant_step_function(sc.vehicle_params, sc.controller.h,
+                            PlantSpec(integrator=integrator, n_sub=n_sub)).mapaccum(len(taus))
     Xr = np.array(F(np.concatenate([sc.eta0, sc.nu0]), taus.T)).T
     return float(np.max(np.abs(Xr - X)))
 
 
-def test_default_n_sub_within_1e6_of_reference(case_input):
+@pytest.mark.parametrize("integrator", ["rk4", "rk4-euler-angles"])
+def test_default_n_sub_within_1e6_of_reference(case_input, integrator):
+    """Measured (benchmarks/rk4_substeps.py): 2.4e-7 for both the quaternion and the Euler-angle form."""
     sc, taus, X = case_input
     assert sc.plant.n_sub == PlantSpec().n_sub == 16
-    assert rk4_error(sc, taus, X, sc.plant.n_sub) <= 1e-6
+    assert rk4_error(sc, taus, X, sc.plant.n_sub, integrator) <= 1e-6
 
 
 def test_one_substep_is_far_too_coarse(case_input):

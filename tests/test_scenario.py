@@ -52,7 +52,7 @@ BAD_FIELDS = [
     ("controller.root_sign", "+", "must be one of plus, minus, oppose-residual"),
     ("controller.initial_U", "U*", "must be one of zero, ustar"),
     ("controller.predictor", "yes", "must be true or false"),
-    ("plant.integrator", "rk45", "must be one of rk4, euler"),
+    ("plant.integrator", "rk45", "must be one of rk4, rk4-euler-angles, euler"),
     ("plant.n_sub", 0, "must be >= 1"),
     ("plant.n_sub", 2.5, "must be an integer"),
     ("delay.sensor_steps", -1, "must be >= 0"),

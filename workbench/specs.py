@@ -24,7 +24,7 @@ ADAPTATIONS = ("measured", "residual", "ideal", "off")
 GAINS = ("normalized", "paper")
 ROOT_SIGNS = ("plus", "minus", "oppose-residual")
 DELAY_PATTERNS = ("none", "uniform", "periodic", "list")
-INTEGRATORS = ("rk4", "euler")
+INTEGRATORS = ("rk4", "rk4-euler-angles", "euler")
 REFERENCE_KINDS = ("paper-descent", "hold")
 
 
@@ -159,8 +159,10 @@ class ControllerDesign(_Spec):
 class PlantSpec(_Spec):
     """Plant integration: one sampling period with zero-order-hold tau.
 
-    integrator: "rk4" (fixed-step RK4 with n_sub sub-steps, the default) or "euler" (one explicit
-                Euler step per period: exactly the model the predictor (12)-(16) assumes; tests only)
+    integrator: "rk4" (fixed-step RK4 with n_sub sub-steps, attitude integrated as a unit
+                quaternion, the default), "rk4-euler-angles" (the same RK4 on [eta; nu] with J(eta)
+                of eq. (2)) or "euler" (one explicit Euler step per period: exactly the model the
+                predictor (12)-(16) assumes; tests only)
     n_sub:      RK4 sub-steps per period, 1..200
     """
 

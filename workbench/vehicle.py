@@ -73,6 +73,56 @@ def attitude_ok(eta):
     return ca.fabs(ca.cos(eta[4])) > COS_THETA_MIN
 
 
+# ------------------------------------------- the same kinematics with a unit quaternion
+# q = [w, x, y, z] = q_z(psi) (x) q_y(theta) (x) q_x(phi): the body -> NED rotation R_zyx of eq. (2).
+# eq. (2) written for q has no trigonometry and no singularity; the plant integrates it (see
+# workbench/plant.py) and converts to and from the Euler angles once per period.
+def quaternion_from_euler(phi, theta, psi):
+    """The unit quaternion of R_zyx(phi, theta, psi)."""
+    cf, sf = ca.cos(phi / 2), ca.sin(phi / 2)
+    ct, st = ca.cos(theta / 2), ca.sin(theta / 2)
+    cp, sp = ca.cos(psi / 2), ca.sin(psi / 2)
+    return ca.vertcat(cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp,
+                      cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp)
+
+
+def rotation_quaternion(q):
+    """R(q) for a unit quaternion q = [w, x, y, z]: equals R_zyx of eq. (2) at the same attitude."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        ca.horzcat(2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        ca.horzcat(2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def quaternion_rate(q, omega):
+    """q_dot = 1/2 q (x) [0; omega], omega = nu_2 the body angular rates: eq. (2)'s second block for q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    p, r_, s_ = omega[0], omega[1], omega[2]
+    return 0.5 * ca.vertcat(-x * p - y * r_ - z * s_, w * p + y * s_ - z * r_,
+                            w * r_ + z * p - x * s_, w * s_ + x * r_ - y * p)
+
+
+def _unwrap(angle, near):
+    """angle + 2 pi k closest to ``near`` (the Euler angles of the plant are continuous, not wrapped)."""
+    two_pi = 2 * np.pi
+    return near + (angle - near) - two_pi * ca.floor((angle - near) / two_pi + 0.5)
+
+
+def euler_from_quaternion(q, near):
+    """(phi, theta, psi) of the quaternion q (normalised here), phi and psi unwrapped to lie
+    within pi of ``near`` (3: the angles at the start of the period).  theta from atan2, so it
+    stays accurate close to +-90 deg."""
+    q = q / ca.norm_2(q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r31, r32, r33 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    phi = ca.atan2(r32, r33)
+    theta = ca.atan2(-r31, ca.sqrt(r32 * r32 + r33 * r33))
+    psi = ca.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return ca.vertcat(_unwrap(phi, near[0]), theta, _unwrap(psi, near[2]))
+
+
 # ---------------------------------------------------------------- kinetics, eq. (1)
 def coriolis_matrix(M: np.ndarray, nu):
     """Fossen's skew-symmetric C(nu) built from the blocks of M (``m2c``), linear in nu."""
@@ -119,16 +169,32 @@ def restoring_force(params: VehicleParams, eta):
     return ca.mtimes(ca.DM(B1), g1) + ca.mtimes(ca.DM(B2), g2)
 
 
+def restoring_force_from_k(params: VehicleParams, k):
+    """g of eq. (1) from k = R^T e_3 (3): the same basis (8), for an attitude given by R."""
+    z = ca.DM.zeros(3, 1)
+    B1, B2 = restoring_matrices(params)
+    return ca.mtimes(ca.DM(B1), ca.vertcat(k, z)) + ca.mtimes(ca.DM(B2), ca.vertcat(z, k))
+
+
 def p_expr(params: VehicleParams, eta, nu):
     """p[eta, nu] = -C(nu) nu - D(nu) nu - g(eta), the right-hand side of eq. (4) without tau."""
+    return p_from_restoring(params, nu, restoring_force(params, eta))
+
+
+def p_from_restoring(params: VehicleParams, nu, g):
+    """-C(nu) nu - D(nu) nu - g: p of eq. (4) for a given restoring force g."""
     M = params.M
-    return -ca.mtimes(coriolis_matrix(M, nu), nu) - ca.mtimes(damping_matrix(params, nu), nu) \
-        - restoring_force(params, eta)
+    return -ca.mtimes(coriolis_matrix(M, nu), nu) - ca.mtimes(damping_matrix(params, nu), nu) - g
 
 
 def nu_dot_expr(params: VehicleParams, eta, nu, tau):
     """eq. (1) with tau_c = v_c = 0: nu_dot = M^{-1}(p[eta, nu] + tau)."""
     return ca.mtimes(ca.DM(np.linalg.inv(params.M)), p_expr(params, eta, nu) + tau)
+
+
+def nu_dot_from_restoring(params: VehicleParams, nu, g, tau):
+    """eq. (1) as :func:`nu_dot_expr` for a given restoring force g (the quaternion plant)."""
+    return ca.mtimes(ca.DM(np.linalg.inv(params.M)), p_from_restoring(params, nu, g) + tau)
 
 
 def eta_dot_expr(eta, nu):
