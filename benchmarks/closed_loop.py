@@ -62,7 +62,7 @@ class NumpyClosedLoop:
         sc, k = cl.scenario, cl.constants
         c = sc.controller
         if c.reading != "default" or c.adaptation not in ("measured", "off") or c.gain != "normalized" \
-                or c.root_sign not in ("plus", "minus") or sc.plant.integrator != "rk4":
+                or c.root_sign not in ("plus", "minus") or sc.plant.integrator not in ("rk4", "rk4-euler-angles"):
             raise NotImplementedError("the numpy baseline covers the case-study configuration only")
         veh = sc.vehicle_params
         self.cl, self.sc, self.k, self.design = cl, sc, k, c
@@ -78,6 +78,7 @@ class NumpyClosedLoop:
         self.U0 = k.U0
         self.sigma = 1.0 if c.root_sign == "plus" else -1.0
         self.n_sub = sc.plant.n_sub
+        self.quaternion = sc.plant.integrator == "rk4"
         self.lim = sc.limits
 
     # ---- vehicle (eqs. (1)-(2))
@@ -130,15 +131,64 @@ class NumpyClosedLoop:
         eta, nu = x[:6], x[6:]
         return np.concatenate([self.J(eta) @ nu, self.Minv @ (self.p(eta, nu) + tau)])
 
+    # ---- the same kinematics with the attitude as a unit quaternion q = [w, x, y, z]
+    @staticmethod
+    def quat(phi, th, psi):
+        cf, sf, ct, st = np.cos(phi / 2), np.sin(phi / 2), np.cos(th / 2), np.sin(th / 2)
+        cp, sp = np.cos(psi / 2), np.sin(psi / 2)
+        return np.array([cf * ct * cp + sf * st * sp, sf * ct * cp - cf * st * sp,
+                         cf * st * cp + sf * ct * sp, cf * ct * sp - sf * st * cp])
+
+    @staticmethod
+    def R_quat(q):
+        w, x, y, z = q
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+    def f_quat(self, s, tau):
+        q, nu = s[3:7], s[7:]
+        R = self.R_quat(q)
+        kk = R[2]
+        g = self.B1 @ np.concatenate([kk, np.zeros(3)]) + self.B2 @ np.concatenate([np.zeros(3), kk])
+        M = self.M
+        a = M[:3, :3] @ nu[:3] + M[:3, 3:] @ nu[3:]
+        b = M[3:, :3] @ nu[:3] + M[3:, 3:] @ nu[3:]
+        C = np.zeros((6, 6))
+        C[:3, 3:], C[3:, :3], C[3:, 3:] = -self.skew(a), -self.skew(a), -self.skew(b)
+        D = self.D1 + np.diag(np.abs(nu) * self.qd)
+        w, x, y, z = q
+        p, r, t = nu[3:]
+        qdot = 0.5 * np.array([-x * p - y * r - z * t, w * p + y * t - z * r, w * r + z * p - x * t,
+                               w * t + x * r - y * p])
+        return np.concatenate([R @ nu[:3], qdot, self.Minv @ (-C @ nu - D @ nu - g + tau)])
+
+    @staticmethod
+    def unwrap(a, near):
+        d = a - near
+        return near + d - 2 * np.pi * np.floor(d / (2 * np.pi) + 0.5)
+
+    def euler(self, q, near):
+        w, x, y, z = q / np.linalg.norm(q)
+        r31, r32, r33 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        phi = np.arctan2(r32, r33)
+        th = np.arctan2(-r31, np.sqrt(r32 * r32 + r33 * r33))
+        psi = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+        return np.array([self.unwrap(phi, near[0]), th, self.unwrap(psi, near[2])])
+
     def plant(self, x, tau):
         dt = self.h / self.n_sub
+        f = self.f_quat if self.quaternion else self.f
+        s = np.concatenate([x[:3], self.quat(*x[3:6]), x[6:]]) if self.quaternion else x
         for _ in range(self.n_sub):
-            k1 = self.f(x, tau)
-            k2 = self.f(x + dt / 2 * k1, tau)
-            k3 = self.f(x + dt / 2 * k2, tau)
-            k4 = self.f(x + dt * k3, tau)
-            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return x
+            k1 = f(s, tau)
+            k2 = f(s + dt / 2 * k1, tau)
+            k3 = f(s + dt / 2 * k2, tau)
+            k4 = f(s + dt * k3, tau)
+            s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if self.quaternion:
+            return np.concatenate([s[:3], self.euler(s[3:7], x[3:6]), s[7:]])
+        return s
 
     # ---- controller (eqs. (12)-(16), (22)-(24), (29), (37)-(40), (50), (60))
     def regressor(self, eta, nu):
