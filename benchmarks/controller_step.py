@@ -145,7 +145,7 @@ def controller_inputs_at(cl, n_target_age: int = 3, start: int = 150) -> tuple[c
     """The controller_step Function of ``cl`` and its inputs at the first step >= ``start`` of a VM
     run whose sample age (predictor steps with d_a = 0) equals ``n_target_age``; checked against the
     tau the closed loop computed there."""
-    ctrl = next(g for g in cl.step.find_functions() if g.name() == "controller_step")
+    ctrl = cl.controller
     lay, sl = cl.layout, cl.output_slices
     U = cl.inputs()
     z0 = cl.initial_state()

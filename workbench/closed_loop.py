@@ -125,6 +125,10 @@ class ClosedLoop:
     # anyway (chunked mapaccum, workbench.fast): its outputs up to and including the first fault
     # equal those of ``step``; the freeze (a select over all of z) costs about 20 % of a sample
     run_step: ca.Function | None = None
+    # the controller_step and plant_step Functions composed into ``step`` (controller_step is
+    # inlined there, so it is not among step.find_functions()): what the C export ships
+    controller: ca.Function | None = None
+    plant: ca.Function | None = None
 
     @property
     def output_slices(self) -> dict[str, slice]:
@@ -200,8 +204,11 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     age = n - s_new
     ref_s = select_column(ca.horzcat(ref_now, P["ref_hist"]), age, lay.L + 1)
     # ---- controller
-    tau, U_next, x_hat, nd, rho_next, diag = ctrl(n, y, age, new, P["tau_hist"], P["xhat_hist"],
-                                                   P["nd_hist"], ref_s, ref_a, ref_b, P["U"], P["rho"])
+    # inlined into this graph (the very controller_step Function, its body spliced in), so U_next
+    # goes from the gain update straight into z_next without one more 540-double copy
+    tau, U_next, x_hat, nd, rho_next, diag = ctrl.call([n, y, age, new, P["tau_hist"], P["xhat_hist"],
+                                                        P["nd_hist"], ref_s, ref_a, ref_b, P["U"], P["rho"]],
+                                                       True, False)
     # ---- plant with the actuator delay: tau_{n-d_a} acts on [t_n, t_{n+1})
     tau_applied = tau if d_a == 0 else P["tau_hist"][:, d_a - 1]
     x_next = plant(x, tau_applied)
@@ -226,4 +233,5 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
                      ca.if_else(was_dead, P["dead"], code), gain_block_norms_function()(U_next), pos_err)
     step = ca.Function("closed_loop_step", [z, u], [z_next, out], ["z", "u"], ["z_next", "out"])
     run_step = ca.Function("closed_loop_run_step", [z, u], [z_alive, out], ["z", "u"], ["z_next", "out"])
-    return ClosedLoop(scenario=sc, constants=k, layout=lay, step=step, run_step=run_step)
+    return ClosedLoop(scenario=sc, constants=k, layout=lay, step=step, run_step=run_step, controller=ctrl,
+                      plant=plant)

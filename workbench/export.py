@@ -68,16 +68,6 @@ def _dense_renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, ins, outs, f.name_in(), f.name_out())
 
 
-def _inner(cl: ClosedLoop, name: str, build) -> ca.Function:
-    """The Function ``name`` the closed-loop step itself calls (so the export shares its code), else
-    ``build()`` from the same builders (CasADi without ``find_functions``)."""
-    try:
-        found = [f for f in cl.step.find_functions() if f.name() == name]
-    except AttributeError:
-        found = []
-    return found[0] if found else build()
-
-
 def export_functions(scenario: Scenario) -> ExportFunctions:
     """controller_step and plant_step (the very Functions the closed loop calls) and closed_loop_step."""
     sc = scenario
@@ -85,8 +75,8 @@ def export_functions(scenario: Scenario) -> ExportFunctions:
     model = model_name(sc)
     cl = build_closed_loop(sc)
     k = cl.constants
-    ctrl = _inner(cl, "controller_step", lambda: controller_step_function(sc.controller, veh, k))
-    plant = _inner(cl, "plant_step", lambda: plant_step_function(veh, sc.controller.h, sc.plant))
+    ctrl = cl.controller if cl.controller is not None else controller_step_function(sc.controller, veh, k)
+    plant = cl.plant if cl.plant is not None else plant_step_function(veh, sc.controller.h, sc.plant)
     return ExportFunctions(
         model=model,
         controller_step=_dense_renamed(ctrl, f"{model}_controller_step"),
