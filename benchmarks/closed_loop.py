@@ -640,7 +640,7 @@ def _main(argv: list[str] | None = None) -> int:
     # ---- one run: (c) VM and (d) C through the simulate machinery.  The rows time the
     # engine (meta wall_time_s: the chunk loop); the "+overhead" rows add building the inputs
     # and the result object around it.
-    # Blocks of (scalar kernel, 3 C runs, 1 VM run): on this shared machine the speed of a core
+    # Blocks of (scalar kernel, 1 warm-up + 3 C runs, 1 VM run): on this shared machine the speed of a core
     # moves by up to 2x between seconds (a busy sibling hyper-thread), so the ratios are taken
     # per block -- C against the kernel and the VM measured in the same few hundred ms -- and
     # their median reported.
@@ -652,6 +652,7 @@ def _main(argv: list[str] | None = None) -> int:
     kern_runs, walls_c, walls_vm, blocks = [], [], [], []
     for _ in range(a.repeats):
         kern_runs.append(kernel.measure(kern_iters))
+        run_closed_loop(cl, engine="c")   # warm again: the kernel's process evicted caches
         wc = [run_closed_loop(cl, engine="c").meta["wall_time_s"] for _ in range(3)]
         wv = run_closed_loop(cl, engine="vm").meta["wall_time_s"]
         walls_c += wc
