@@ -47,6 +47,13 @@ def test_html_is_self_contained_with_sections(report):
     assert "src='figures/" not in page and "http" not in page.split("<body>")[0]
 
 
+def test_model_section_states_how_the_plant_is_integrated(report):
+    out, _ = report
+    md = (out / "report.md").read_text()
+    assert "16 classical RK4 sub-steps a period, the attitude integrated as a unit quaternion" in md
+    assert "integrator `rk4`" in md
+
+
 def test_markdown_links_resolve(report):
     out, _ = report
     md = (out / "report.md").read_text()

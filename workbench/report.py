@@ -172,7 +172,21 @@ def section_model(sc: Scenario) -> Section:
         Para(f"Controller lower bound M_lower = {sc.controller.m_lower}: eig(M − M_lower) ∈ "
              f"[{fmt(gap.min())}, {fmt(gap.max())}] (must be ≥ 0: a Loewner lower bound). Structured form (8) "
              f"residual at the origin: {fmt(card['structured_residual'])}."),
+        Para(_plant_sentence(sc)),
     ])
+
+
+def _plant_sentence(sc: Scenario) -> str:
+    """How the simulated plant integrates eqs. (1)-(2) (the spec's integrator)."""
+    ps, h = sc.plant, sc.controller.h
+    if ps.integrator == "euler":
+        return f"Simulated plant: one explicit Euler step per period h = {fmt(h)} s (the predictor's own model)."
+    att = ("the attitude integrated as a unit quaternion (the kinematics of eq. (2) without its "
+           "θ = ±90° singularity), converted to Euler angles at every sample" if ps.integrator == "rk4"
+           else "eq. (2) integrated in Euler angles, J(η)ν as printed")
+    return (f"Simulated plant: τ held over each period h = {fmt(h)} s, {ps.n_sub} classical RK4 sub-steps a "
+            f"period, {att} (integrator `{ps.integrator}`; at n_sub = 16 both RK4 forms stay within 2.4e-7 of "
+            "a DOP853 reference over the 60 s case-study input, benchmarks/rk4_substeps.py).")
 
 
 def section_conditions(sc: Scenario) -> tuple[Section, dict]:
