@@ -234,7 +234,8 @@ def select_column(H, j, L):
     j is clamped to [0, L - 1], so the value stays finite for any j; every caller uses it only
     for j in range (the masks ``new`` / ``ok`` select it).  Shared with the closed loop's sensor link."""
     rows = H.shape[0]
-    jc = ca.fmin(ca.fmax(j, 0), L - 1)
+    # comparisons and selects, not fmin/fmax (libm calls in C); NaN compares false and gives 0
+    jc = ca.if_else(j >= 0, ca.if_else(j <= L - 1, j, L - 1), 0)
     return ca.densify(H)[ca.DM(list(range(rows))) + rows * jc]
 
 
