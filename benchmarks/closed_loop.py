@@ -730,6 +730,9 @@ def _main(argv: list[str] | None = None) -> int:
         "casadi_loop_over_c": med["casadi-loop"] / med["c"],
         "vm_over_c": statistics.median(b["vm_s"] / b["c_s"] for b in blocks),
         "c_over_flop_bound": statistics.median(b["c_s"] * b["flops_per_s"] / fl["total"] for b in blocks),
+        # the fastest C run against the bound at the fastest kernel rate: both "best of", which
+        # other tenants of this machine can only make slower
+        "c_best_over_flop_bound": min(walls_c) * max(b["flops_per_s"] for b in blocks) / fl["total"],
         "c_over_flop_bound_sincos_at_cost": statistics.median(
             b["c_s"] / ((fl["total"] - 2 * fl["sincos_total"]) / b["flops_per_s"] + fl["sincos_total"] * b["sincos_s"])
             for b in blocks),
