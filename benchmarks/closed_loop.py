@@ -650,7 +650,8 @@ def _main(argv: list[str] | None = None) -> int:
     ts_c, res_c = timed(lambda: run_closed_loop(cl, engine="c"), a.repeats)
     ts_vm, res_vm = timed(lambda: run_closed_loop(cl, engine="vm"), a.repeats)
     kern_runs, walls_c, walls_vm, blocks = [], [], [], []
-    for _ in range(a.repeats):
+    n_blocks = a.repeats if a.quick else max(a.repeats, 9)   # ~0.2 s a block: more of them, steadier medians
+    for _ in range(n_blocks):
         kern_runs.append(kernel.measure(kern_iters))
         run_closed_loop(cl, engine="c")   # warm again: the kernel's process evicted caches
         wc = [run_closed_loop(cl, engine="c").meta["wall_time_s"] for _ in range(3)]
