@@ -29,8 +29,9 @@ CHUNK = 200
 
 
 def _collect(cl: ClosedLoop, out: np.ndarray, seq: SampleSequences, variant: str, engine: str,
-             wall: float) -> SimulationResult:
-    """Build the result from the raw outputs (one column per step), truncated at a fault."""
+             wall: float, U: np.ndarray) -> SimulationResult:
+    """Build the result from the raw outputs (one column per step) and the inputs ``U`` the run
+    used (``cl.inputs(seq)``, for the reference), truncated at a fault."""
     sl = cl.output_slices
     dead = out[sl["dead"]][0]
     bad = np.nonzero(dead > 0)[0]
@@ -42,7 +43,7 @@ def _collect(cl: ClosedLoop, out: np.ndarray, seq: SampleSequences, variant: str
         diverged_at = float((bad[0] + 1) * cl.scenario.controller.h)
     g = {k: out[s, :m].T for k, s in sl.items()}
     h = cl.scenario.controller.h
-    refs = cl.inputs(seq)[:12, :m].T
+    refs = U[:12, :m].T
     dropped = ((seq.drop[:m] > 0.5) | ~np.all(np.isfinite(seq.noise[:m]), axis=1)).astype(float)
     sc = cl.scenario
     meta = {"scenario": sc.to_dict(), "variant": variant, "versions": versions(), "seed": sc.noise.seed,
@@ -110,7 +111,7 @@ def run_closed_loop(cl: ClosedLoop, *, engine: str = "vm", variant: str = "defau
             if outs[-1][dead_row, -1] > 0:  # the state after the last real step is dead
                 break
     wall = time.perf_counter() - t0
-    return _collect(cl, np.hstack(outs), seq, variant, engine, wall)
+    return _collect(cl, np.hstack(outs), seq, variant, engine, wall, U)
 
 
 def function_key(scenario: Scenario) -> str:
@@ -176,7 +177,7 @@ def simulate_batch(scenarios: Sequence[Scenario], variant: str = "default", *, e
                 break
         wall = (time.perf_counter() - t0) / n
         for k, i in enumerate(idx):
-            results[i] = _collect(cls[i], np.hstack(outs[k]), seqs[k], variant, engine, wall)
+            results[i] = _collect(cls[i], np.hstack(outs[k]), seqs[k], variant, engine, wall, Us[k])
         done += n
         if progress:
             progress(done, len(cls))
