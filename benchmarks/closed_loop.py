@@ -112,20 +112,29 @@ class NumpyClosedLoop:
         return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
 
     @staticmethod
-    def g_basis(eta):
+    def k_of(eta):
+        """k = R^T e_3 from the Euler angles."""
         phi, th = eta[3], eta[4]
-        kk = np.array([-np.sin(th), np.cos(th) * np.sin(phi), np.cos(th) * np.cos(phi)])
+        return np.array([-np.sin(th), np.cos(th) * np.sin(phi), np.cos(th) * np.cos(phi)])
+
+    @staticmethod
+    def g_basis(eta):
+        kk = NumpyClosedLoop.k_of(eta)
         return np.concatenate([kk, np.zeros(3)]), np.concatenate([np.zeros(3), kk])
 
-    def p(self, eta, nu):
+    def p_k(self, kk, nu):
+        """p = -C(nu) nu - D(nu) nu - g, with g from k = R^T e_3 (either attitude form)."""
         M = self.M
         a = M[:3, :3] @ nu[:3] + M[:3, 3:] @ nu[3:]
         b = M[3:, :3] @ nu[:3] + M[3:, 3:] @ nu[3:]
         C = np.zeros((6, 6))
         C[:3, 3:], C[3:, :3], C[3:, 3:] = -self.skew(a), -self.skew(a), -self.skew(b)
         D = self.D1 + np.diag(np.abs(nu) * self.qd)
-        g1, g2 = self.g_basis(eta)
-        return -C @ nu - D @ nu - (self.B1 @ g1 + self.B2 @ g2)
+        g = self.B1 @ np.concatenate([kk, np.zeros(3)]) + self.B2 @ np.concatenate([np.zeros(3), kk])
+        return -C @ nu - D @ nu - g
+
+    def p(self, eta, nu):
+        return self.p_k(self.k_of(eta), nu)
 
     def f(self, x, tau):
         eta, nu = x[:6], x[6:]
@@ -149,19 +158,11 @@ class NumpyClosedLoop:
     def f_quat(self, s, tau):
         q, nu = s[3:7], s[7:]
         R = self.R_quat(q)
-        kk = R[2]
-        g = self.B1 @ np.concatenate([kk, np.zeros(3)]) + self.B2 @ np.concatenate([np.zeros(3), kk])
-        M = self.M
-        a = M[:3, :3] @ nu[:3] + M[:3, 3:] @ nu[3:]
-        b = M[3:, :3] @ nu[:3] + M[3:, 3:] @ nu[3:]
-        C = np.zeros((6, 6))
-        C[:3, 3:], C[3:, :3], C[3:, 3:] = -self.skew(a), -self.skew(a), -self.skew(b)
-        D = self.D1 + np.diag(np.abs(nu) * self.qd)
         w, x, y, z = q
         p, r, t = nu[3:]
         qdot = 0.5 * np.array([-x * p - y * r - z * t, w * p + y * t - z * r, w * r + z * p - x * t,
                                w * t + x * r - y * p])
-        return np.concatenate([R @ nu[:3], qdot, self.Minv @ (-C @ nu - D @ nu - g + tau)])
+        return np.concatenate([R @ nu[:3], qdot, self.Minv @ (self.p_k(R[2], nu) + tau)])
 
     @staticmethod
     def unwrap(a, near):
@@ -251,8 +252,9 @@ class NumpyClosedLoop:
         lay = self.cl.layout
         P = {name: lay.get(z0, name).copy() for name, _ in lay.blocks}
         n, x, y, s = float(P["n"][0, 0]), P["x"][:, 0].copy(), P["y"][:, 0].copy(), float(P["s"][0, 0])
-        Xh, Th, XHh, NDh, Rh = P["X_hist"], P["tau_hist"], P["xhat_hist"], P["nd_hist"], P["ref_hist"]
-        U, rho = P["U"].copy(), P["rho"][:, 0].copy()
+        # nd_hist and rho only feed rho (root sign "oppose-residual"), which this baseline does not cover
+        Xh, Th, XHh, Rh = P["X_hist"], P["tau_hist"], P["xhat_hist"], P["ref_hist"]
+        U = P["U"].copy()
         h, d_a, L, Ls, D_max = self.h, self.d_a, self.L, self.Ls, self.D_max
         xs = []
         for col in range(U_in.shape[1]):
@@ -271,26 +273,19 @@ class NumpyClosedLoop:
             # controller: adaptation from the newest sample, predictor, control law
             N = age + d_a
             delay_fault = N > D_max
-            adapted = 0.0
             if self.design.adaptation == "measured":
                 j = age + d_a
                 ok = new and n - age - 1 - d_a >= 0 and j <= L - 1
                 xk = XHh[:, j] if j < L else np.zeros(12)
-                ndk = NDh[:, j] if j < L else np.zeros(12)
                 Phi = self.regressor(xk[:6], xk[6:])
-                rho_m = y[6:] - ndk[:6]
                 _, _, e = self.tracking(y[:6], y[6:], ref_s[:6], ref_s[6:])
                 G = -2 * h * np.outer(self.Mlinv.T @ e, Phi)
                 U = self.gain_update(U, G, Phi, age + d_a, ok)
-                if ok:
-                    rho = rho_m
-                adapted = float(ok)
             xh = y.copy()
             for jj in range(D_max - 1, -1, -1):
                 if jj < N:
                     xh = self.predictor_step(xh, Th[:, jj], U)
-            tau, _dg, nu_d, nut_d = self.control_law(xh, ref_a, ref_b, U)
-            del adapted
+            tau = self.control_law(xh, ref_a, ref_b, U)[0]
             # plant with the actuator delay
             tau_applied = tau if d_a == 0 else Th[:, d_a - 1]
             x_next = self.plant(x, tau_applied)
@@ -305,7 +300,6 @@ class NumpyClosedLoop:
             Xh = np.hstack([x[:, None], Xh[:, :-1]])
             Th = np.hstack([tau[:, None], Th[:, :-1]])
             XHh = np.hstack([xh[:, None], XHh[:, :-1]])
-            NDh = np.hstack([np.concatenate([nu_d, nut_d])[:, None], NDh[:, :-1]])
             Rh = np.hstack([ref_now[:12, None], Rh[:, :-1]])
             x, n = x_next, n + 1
         return np.array(xs).T

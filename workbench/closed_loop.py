@@ -121,14 +121,14 @@ class ClosedLoop:
     constants: ControllerConstants
     layout: StateLayout
     step: ca.Function
+    # the controller_step and plant_step Functions composed into ``step`` (controller_step is
+    # inlined there, so it is not among step.find_functions()): what the C export ships
+    controller: ca.Function
+    plant: ca.Function
     # the same step without the freeze after a fault, for runners that stop at the first fault
     # anyway (chunked mapaccum, workbench.fast): its outputs up to and including the first fault
     # equal those of ``step``; the freeze (a select over all of z) costs about 20 % of a sample
     run_step: ca.Function | None = None
-    # the controller_step and plant_step Functions composed into ``step`` (controller_step is
-    # inlined there, so it is not among step.find_functions()): what the C export ships
-    controller: ca.Function | None = None
-    plant: ca.Function | None = None
 
     @property
     def output_slices(self) -> dict[str, slice]:

@@ -141,7 +141,7 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
         alpha = keep * np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
         dU = -(ca.mtimes(g, (Phi * ca.DM(alpha)).T) if G is None else G * ca.repmat(ca.DM(alpha).T, 6, 1))
     U0 = ca.DM(k.U0)
-    Un = (keep * U + dU) if design.leakage > 0 else (U + dU)
+    Un = keep * U + dU                      # keep = 1 (no leakage) folds away in SX
     if design.leakage > 0:
         Un = Un + ca.sparsify(ca.DM(design.leakage * k.U0))
     if design.projection_radius > 0:

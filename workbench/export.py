@@ -38,10 +38,9 @@ import numpy as np
 
 from .closed_loop import DEAD_REASONS, OUTPUT_FIELDS, ClosedLoop, build_closed_loop
 from .codegen import OPT_FLAGS, STRICT_FLAGS, generate_sources
-from .controller import DIAG_NAMES, controller_step_function
+from .controller import DIAG_NAMES
 from .outputs import staged_dir
 from .results import POOR_THRESHOLD_M
-from .plant import plant_step_function
 from .specs import Scenario
 
 
@@ -70,17 +69,12 @@ def _dense_renamed(f: ca.Function, name: str) -> ca.Function:
 
 def export_functions(scenario: Scenario) -> ExportFunctions:
     """controller_step and plant_step (the very Functions the closed loop calls) and closed_loop_step."""
-    sc = scenario
-    veh = sc.vehicle_params
-    model = model_name(sc)
-    cl = build_closed_loop(sc)
-    k = cl.constants
-    ctrl = cl.controller if cl.controller is not None else controller_step_function(sc.controller, veh, k)
-    plant = cl.plant if cl.plant is not None else plant_step_function(veh, sc.controller.h, sc.plant)
+    model = model_name(scenario)
+    cl = build_closed_loop(scenario)
     return ExportFunctions(
         model=model,
-        controller_step=_dense_renamed(ctrl, f"{model}_controller_step"),
-        plant_step=_dense_renamed(plant, f"{model}_plant_step"),
+        controller_step=_dense_renamed(cl.controller, f"{model}_controller_step"),
+        plant_step=_dense_renamed(cl.plant, f"{model}_plant_step"),
         closed_loop_step=_dense_renamed(cl.step, f"{model}_closed_loop_step"),
         closed_loop=cl)
 

@@ -147,7 +147,11 @@ def damping_matrix(params: VehicleParams, nu):
 def restoring_basis(eta):
     """k(eta) = R^T e_3 = [-s(theta), c(theta) s(phi), c(theta) c(phi)] and g1 = [k; 0], g2 = [0; k] (eq. (8))."""
     phi, th = eta[3], eta[4]
-    k = ca.vertcat(-ca.sin(th), ca.cos(th) * ca.sin(phi), ca.cos(th) * ca.cos(phi))
+    return _basis_of_k(ca.vertcat(-ca.sin(th), ca.cos(th) * ca.sin(phi), ca.cos(th) * ca.cos(phi)))
+
+
+def _basis_of_k(k):
+    """g1 = [k; 0], g2 = [0; k] of eq. (8) for k = R^T e_3."""
     z = ca.DM.zeros(3, 1)
     return ca.vertcat(k, z), ca.vertcat(z, k)
 
@@ -164,16 +168,18 @@ def restoring_matrices(params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
 
 def restoring_force(params: VehicleParams, eta):
     """g(eta) of eq. (1) (Fossen's ``gvect``), written through the basis of eq. (8)."""
-    g1, g2 = restoring_basis(eta)
-    B1, B2 = restoring_matrices(params)
-    return ca.mtimes(ca.DM(B1), g1) + ca.mtimes(ca.DM(B2), g2)
+    return _restoring_from_basis(params, *restoring_basis(eta))
 
 
 def restoring_force_from_k(params: VehicleParams, k):
     """g of eq. (1) from k = R^T e_3 (3): the same basis (8), for an attitude given by R."""
-    z = ca.DM.zeros(3, 1)
+    return _restoring_from_basis(params, *_basis_of_k(k))
+
+
+def _restoring_from_basis(params: VehicleParams, g1, g2):
+    """g = B1 g1 + B2 g2 (eq. (8))."""
     B1, B2 = restoring_matrices(params)
-    return ca.mtimes(ca.DM(B1), ca.vertcat(k, z)) + ca.mtimes(ca.DM(B2), ca.vertcat(z, k))
+    return ca.mtimes(ca.DM(B1), g1) + ca.mtimes(ca.DM(B2), g2)
 
 
 def p_expr(params: VehicleParams, eta, nu):
@@ -189,7 +195,7 @@ def p_from_restoring(params: VehicleParams, nu, g):
 
 def nu_dot_expr(params: VehicleParams, eta, nu, tau):
     """eq. (1) with tau_c = v_c = 0: nu_dot = M^{-1}(p[eta, nu] + tau)."""
-    return ca.mtimes(ca.DM(np.linalg.inv(params.M)), p_expr(params, eta, nu) + tau)
+    return nu_dot_from_restoring(params, nu, restoring_force(params, eta), tau)
 
 
 def nu_dot_from_restoring(params: VehicleParams, nu, g, tau):
