@@ -184,11 +184,13 @@ def test_jsr_bounds_on_a_hand_built_switched_system():
     out = jsr_bounds(mats, 1, 1, max_length=2)
     # walk: d = 0 (mode (0,1)) then d = 2 (age 1, held: mode (1,0)): product A2 A1 = diag(0, 4)
     assert out["lower"] == pytest.approx(2.0, rel=1e-12) and out["lower_kind"] == "necessary"
-    assert out["upper"] is not None and out["upper"] >= out["lower"] - 1e-12
-    # a contraction everywhere: the upper bound proves it
+    # lower >= 1: no certificate can exist, the SDP is not run
+    assert out["certified"] is False and out["upper"] is None and "not attempted" in out["sdp"]["status"]
+    # a contraction everywhere: 0.3 I splits into two scalar blocks, whose JSR is exact
     small = {m: 0.3 * np.eye(2) for m in mats}
     out = jsr_bounds(small, 1, 1, max_length=3)
     assert out["lower"] == pytest.approx(0.3) and out["upper"] == pytest.approx(0.3, rel=1e-9)
+    assert out["certified"] is True and out["upper_kind"] == "sufficient"
 
 
 def test_agreement_counts_recall_false_alarms_and_boundary():

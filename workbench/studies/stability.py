@@ -420,7 +420,8 @@ def spectrum(A: np.ndarray, core: np.ndarray, decoupled: np.ndarray, labels: lis
 
 
 def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None = None, *,
-                 certify: bool = False, jsr_length: int = 0) -> dict[str, Any]:
+                 certify: bool = False, jsr_length: int = 0, jsr_sdp: str = "auto",
+                 jsr_sdp_max_states: int = 32) -> dict[str, Any]:
     """One (h, d) cell: fixed point, spectral radius of the linearisation (U as states and U
     frozen when the controller adapts), dominant mode, fixed-point offset."""
     t0 = time.perf_counter()
@@ -457,7 +458,7 @@ def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None 
     amp = min(int(sc.delay.amplitude), int(d)) if sc.delay.pattern != "none" else 0
     if jsr_length and amp > 0:
         mats, _ = switched_modes(lj, fp, int(d), amp)
-        cell["jsr"] = jsr_bounds(mats, int(d), amp, int(jsr_length))
+        cell["jsr"] = jsr_bounds(mats, int(d), amp, int(jsr_length), sdp=jsr_sdp, sdp_max_states=jsr_sdp_max_states)
         cell["jsr"]["amplitude"] = amp
     else:
         cell["jsr"] = None
@@ -513,6 +514,8 @@ class StabilityPlan:
     controllers: tuple[str, ...] = ("fixed-zero", "fixed-ustar", "default")
     certify: bool = True
     jsr_length: int | None = None      # product length for the jitter bound; None: 4 when the scenario jitters
+    jsr_sdp: str = "auto"              # the SDP upper bound: "auto" (when the lower bound is < 1), "always", "off"
+    jsr_sdp_max_states: int = 32       # largest reduced block the SDP is run on
     gain_scale: float | None = None    # adaptation gain x factor (alpha of paper-gain, gamma of the default)
 
     def __post_init__(self) -> None:
@@ -527,12 +530,17 @@ class StabilityPlan:
                 raise SpecError("controller", f"unknown controller {c!r} (valid: {', '.join(CONTROLLER_VARIANTS)})")
         if self.jsr_length is not None and not (1 <= int(self.jsr_length) <= 8):
             raise SpecError("jsr_length", f"must be in 1..8, got {self.jsr_length}")
+        if self.jsr_sdp not in ("auto", "always", "off"):
+            raise SpecError("jsr_sdp", f"must be auto, always or off, got {self.jsr_sdp!r}")
+        if not 1 <= int(self.jsr_sdp_max_states) <= 200:
+            raise SpecError("jsr_sdp_max_states", f"must be in 1..200, got {self.jsr_sdp_max_states}")
         if self.gain_scale is not None and not float(self.gain_scale) > 0:
             raise SpecError("gain_scale", f"must be > 0, got {self.gain_scale}")
 
     def to_dict(self) -> dict[str, Any]:
         return {"h": [float(v) for v in self.h], "delay_steps": [int(d) for d in self.delay_steps],
                 "controllers": list(self.controllers), "certify": bool(self.certify), "jsr_length": self.jsr_length,
+                "jsr_sdp": self.jsr_sdp, "jsr_sdp_max_states": int(self.jsr_sdp_max_states),
                 "gain_scale": self.gain_scale}
 
 
@@ -643,7 +651,8 @@ def run_stability(base: Scenario, plan: StabilityPlan, *,
             builds.append(lj.build_time_s)
             labels = state_labels(lj.layout)
             for d in plan.delay_steps:
-                cell = analyse_cell(lj, int(d), ctrl, labels, certify=plan.certify, jsr_length=jsr_length)
+                cell = analyse_cell(lj, int(d), ctrl, labels, certify=plan.certify, jsr_length=jsr_length,
+                                    jsr_sdp=plan.jsr_sdp, jsr_sdp_max_states=plan.jsr_sdp_max_states)
                 cell.pop("_fp", None)
                 cells.append(cell)
                 done += 1
@@ -889,17 +898,39 @@ def _mode_point(lay, z: np.ndarray, u: np.ndarray, age: int, new: int) -> tuple[
 
 
 def switched_modes(lj: LoopJacobian, fp: FixedPoint, d0: int, amplitude: int) -> tuple[dict, np.ndarray]:
-    """Jacobians of every delay mode at the nominal fixed point, restricted to the union of their
-    coupled states.  (Each mode has its own fixed point under a constant delay; the modes'
-    linear parts at the nominal one decide whether the switched error dynamics contract.)"""
+    """Jacobians of every delay mode at the nominal fixed point, restricted to the states that
+    evolve in some mode: the free states less the zero rows and columns of every mode (unused
+    history columns) and the unit rows of every mode (frozen parameters).  (Each mode has its own
+    fixed point under a constant delay; the modes' linear parts at the nominal one decide whether
+    the switched error dynamics contract.)"""
     lay = lj.layout
     mats = {}
     for age, new in delay_modes(d0, amplitude):
         z, u = _mode_point(lay, fp.z, fp.u, age, new)
         mats[(age, new)] = lj.jac(z, u)
-    pattern = sum(np.abs(M) for M in mats.values())
-    core, _, _ = core_states(pattern, fp.free)
-    return {m: M[np.ix_(core, core)] for m, M in mats.items()}, core
+    free = np.asarray(fp.free, dtype=int)
+    pattern = sum(np.abs(M[np.ix_(free, free)]) for M in mats.values())
+    keep = (pattern.sum(axis=0) > 0) & (pattern.sum(axis=1) > 0)
+    unit = np.ones(free.size, bool)
+    for M in mats.values():
+        S = M[np.ix_(free, free)]
+        unit &= (np.count_nonzero(S, axis=1) == 1) & (np.diag(S) == 1.0)
+    idx = free[keep & ~unit]
+    return {m: M[np.ix_(idx, idx)] for m, M in mats.items()}, idx
+
+
+def delay_graph_edges(d0: int, amplitude: int) -> list[tuple[int, tuple[int, int], int]]:
+    """The delay graph as edges (node, mode, next node); a node is the age of the sample the
+    controller holds.  From age a, a sample with delay d' <= a is newer (mode (d', 1), next node
+    d'); otherwise the held one ages (mode (a + 1, 0)), which is possible only below d0 + a.  The
+    walks of this graph are the admissible jitter patterns (the same rule as :func:`_walks`)."""
+    lo, hi = d0 - amplitude, d0 + amplitude
+    edges = []
+    for a in range(lo, hi + 1):
+        edges += [(a, (dn, 1), dn) for dn in range(lo, a + 1)]
+        if a < hi:
+            edges.append((a, (a + 1, 0), a + 1))
+    return edges
 
 
 def _walks(d0: int, amplitude: int, length: int) -> Iterable[tuple[tuple[int, int], ...]]:
@@ -922,46 +953,313 @@ def _walks(d0: int, amplitude: int, length: int) -> Iterable[tuple[tuple[int, in
                     yield key
 
 
-def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4) -> dict[str, Any]:
-    """Bounds on the joint spectral radius of the delay-switched linearisation.
+JSR_RANK_TOL = 1e-12    # singular values below this x the largest count as zero in the invariant-subspace steps
+
+
+def _common_image(Ms: list[np.ndarray], tol: float = JSR_RANK_TOL) -> tuple[np.ndarray, float, float]:
+    """Orthonormal basis R of the smallest subspace that contains every image A_m R (iterated
+    from R_1 = sum of the images of all modes): invariant under every mode, and every product of
+    the quotient maps on R^n / R is strictly lowering (nilpotent), so the JSR and every nonzero
+    eigenvalue of every product live on R.  Returns (R, largest dropped singular value, smallest
+    kept one), both relative to the largest: the gap between them says how clean the cut is."""
+    n = Ms[0].shape[0]
+    R = np.eye(n)
+    dropped, kept = 0.0, 1.0
+    while R.shape[1]:
+        U, s, _ = np.linalg.svd(np.hstack([M @ R for M in Ms]), full_matrices=False)
+        if not s.size or s[0] == 0:
+            return np.zeros((n, 0)), dropped, kept
+        r = int(np.sum(s > tol * s[0]))
+        if r < s.size:
+            dropped = max(dropped, float(s[r] / s[0]))
+        kept = min(kept, float(s[r - 1] / s[0]))
+        if r >= R.shape[1]:
+            break
+        R = U[:, :r]
+    return R, dropped, kept
+
+
+def jsr_reduction(mats: dict, *, tol: float = JSR_RANK_TOL) -> list[dict[str, Any]]:
+    """Exact reduction of the switched system {A_m} for its joint spectral radius: a list of
+    diagonal blocks whose largest JSR is the system's (under any switching rule).
+
+    1. strongly connected components of the union of the modes' sparsity patterns: one
+       permutation makes every mode block triangular (the same for all modes), and the JSR of a
+       block-triangular family is the largest over its diagonal blocks;
+    2. per block, a diagonal similarity (balancing of sum |A_m|; the JSR is similarity invariant);
+    3. per block, the smallest subspace invariant under every mode that holds all their images
+       (:func:`_common_image`), then the same for the transposes (the quotient by the largest
+       common subspace that every product long enough maps to zero): both remove only directions
+       whose block of every long product is zero.
+
+    Exact up to round-off: pattern entries below ZERO_TOL x the largest count as zero, singular
+    values below ``tol`` x the largest as zero (the largest dropped and smallest kept ratio are
+    reported).  Blocks whose matrices are all zero (JSR 0) are left out."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+    modes = list(mats)
+    Ms = [np.asarray(mats[m], dtype=float) for m in modes]
+    if not Ms or Ms[0].shape[0] == 0:
+        return []
+    scale = max(float(np.max(np.abs(M))) for M in Ms) or 1.0
+    nz = [np.abs(M) > ZERO_TOL * scale for M in Ms]
+    pattern = np.logical_or.reduce(nz)
+    _, lab = connected_components(csr_matrix(pattern), directed=True, connection="strong")
+    out = []
+    for b in np.unique(lab):
+        idx = np.nonzero(lab == b)[0]
+        if not pattern[np.ix_(idx, idx)].any():
+            continue
+        Bs = [np.where(z[np.ix_(idx, idx)], M[np.ix_(idx, idx)], 0.0) for M, z in zip(Ms, nz)]
+        row = {"states": idx, "states_before": int(idx.size), "dropped_singular_value": 0.0,
+               "kept_singular_value": 1.0}
+        if idx.size > 1:
+            S = sum(np.abs(B) for B in Bs)
+            _, (sc, _) = scipy.linalg.matrix_balance(S, permute=False, separate=True)
+            Bs = [(B * sc[None, :]) / sc[:, None] for B in Bs]
+            R, d1, k1 = _common_image(Bs, tol)
+            Bs = [R.T @ B @ R for B in Bs]
+            d2, k2 = 0.0, 1.0
+            if R.shape[1]:
+                L, d2, k2 = _common_image([B.T for B in Bs], tol)
+                Bs = [L.T @ B @ L for B in Bs]
+            row.update(dropped_singular_value=max(d1, d2), kept_singular_value=min(k1, k2))
+            if Bs[0].shape[0] == 0:
+                continue
+        row["size"] = int(Bs[0].shape[0])
+        row["mats"] = dict(zip(modes, Bs))
+        out.append(row)
+    return out
+
+
+def closed_walks(edges: list, length: int) -> list[tuple[Any, ...]]:
+    """The mode sequences of the closed walks of length ``length`` of the graph ``edges``
+    [(node, mode, next node)], each once (a sequence that closes from two nodes counts once)."""
+    out_of: dict[Any, list] = {}
+    for a, m, b in edges:
+        out_of.setdefault(a, []).append((m, b))
+    seen: dict[tuple, None] = {}
+
+    def extend(start, node, seq):
+        if len(seq) == length:
+            if node == start:
+                seen.setdefault(tuple(seq), None)
+            return
+        for m, b in out_of.get(node, ()):
+            extend(start, b, seq + [m])
+    for start in out_of:
+        extend(start, start, [])
+    return list(seen)
+
+
+def _walk_lower(mats: dict, walks: dict[int, list]) -> tuple[float, Any]:
+    """max rho(A_k ... A_1)^(1/k) over the closed walks ``walks`` {k: [mode sequence]}."""
+    n = next(iter(mats.values())).shape[0]
+    lower, arg = 0.0, None
+    for k, ws in walks.items():
+        for walk in ws:
+            Pm = np.eye(n)
+            for m in walk:
+                Pm = mats[m] @ Pm
+            r = float(np.max(np.abs(np.linalg.eigvals(Pm)))) ** (1.0 / k)
+            if r > lower or arg is None:
+                lower, arg = max(r, lower), (walk if r >= lower else arg)
+    return lower, arg
+
+
+def _scalar_jsr(values: dict, walks: dict[int, list]) -> tuple[np.ndarray, list]:
+    """JSR of many scalar switched systems at once ({mode: vector of the scalars}): the largest
+    geometric mean |a_k ... a_1|^(1/k) over closed walks.  Exact when ``walks`` holds every length
+    up to the number of nodes (a closed walk splits into simple cycles and scalars commute)."""
+    n = next(iter(values.values())).size
+    best, arg = np.zeros(n), [None] * n
+    for k, ws in walks.items():
+        for walk in ws:
+            p = np.ones(n)
+            for m in walk:
+                p = p * values[m]
+            r = np.abs(p) ** (1.0 / k)
+            for i in np.nonzero(r > best)[0]:
+                arg[i] = walk
+            best = np.maximum(best, r)
+    return best, arg
+
+
+def graph_lyapunov_gamma(mats: dict, edges: list, P: dict) -> float:
+    """The decay rate a set of quadratic forms V_a = x' P_a x proves on the graph ``edges``
+    [(a, mode, b)]: the smallest gamma with A_m' P_b A_m <= gamma^2 P_a on every edge (the largest
+    generalised eigenvalue).  For any P_a > 0, V_b(A_m x) <= gamma^2 V_a(x) along every walk, so
+    |x_k| <= c gamma^k |x_0| (c^2 the condition number of the P's): JSR <= gamma.  Computed from P
+    itself, so the bound does not rest on the solver's tolerances."""
+    g2 = 0.0
+    for a, m, b in edges:
+        M = mats[m]
+        X = M.T @ P[b] @ M
+        w = scipy.linalg.eigh(0.5 * (X + X.T), P[a], eigvals_only=True)
+        g2 = max(g2, float(w[-1]))
+    return float(np.sqrt(max(g2, 0.0)))
+
+
+def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[str, ...] = ("CLARABEL", "SCS")
+                       ) -> dict[str, Any]:
+    """One feasibility SDP: P_a >= I for every node a of ``edges`` and A_m' P_b A_m <= gamma^2 P_a on
+    every edge (a, m, b) (cvxpy; Clarabel, SCS as a fallback).  Returns the solver's status, the
+    solver used, the verified rate of the P found (:func:`graph_lyapunov_gamma`) and the time."""
+    import cvxpy as cp
+    t0 = time.perf_counter()
+    nodes = sorted({a for a, _, _ in edges} | {b for _, _, b in edges}, key=repr)
+    n = next(iter(mats.values())).shape[0]
+    P = {a: cp.Variable((n, n), symmetric=True) for a in nodes}
+    cons = [P[a] >> np.eye(n) for a in nodes]
+    for a, m, b in edges:
+        M = mats[m]
+        X = M.T @ P[b] @ M - gamma ** 2 * P[a]
+        cons.append(0.5 * (X + X.T) << 0)
+    prob = cp.Problem(cp.Minimize(0), cons)
+    status, used = "not solved", None
+    for solver in solvers:
+        try:
+            prob.solve(solver=solver)
+        except Exception as exc:   # noqa: BLE001 - a failing solver falls back to the next one
+            status, used = f"solver error: {type(exc).__name__}", solver
+            continue
+        status, used = prob.status, solver
+        if prob.status in ("optimal", "optimal_inaccurate", "infeasible", "infeasible_inaccurate"):
+            break
+    out = {"gamma_tried": float(gamma), "status": status, "solver": used, "gamma": None}
+    if status in ("optimal", "optimal_inaccurate") and all(P[a].value is not None for a in nodes):
+        Pv = {a: 0.5 * (P[a].value + P[a].value.T) for a in nodes}
+        if all(np.linalg.eigvalsh(Pv[a])[0] > 0 for a in nodes):
+            out["gamma"] = graph_lyapunov_gamma(mats, edges, Pv)
+    out["time_s"] = time.perf_counter() - t0
+    return out
+
+
+def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float = 1.0, rtol: float = 2e-3,
+                         max_solves: int = 8, enough: float | None = None) -> dict[str, Any]:
+    """The smallest gamma (bisection) for which :func:`graph_lyapunov_sdp` finds P's: a sufficient
+    upper bound on the JSR of the switched system on the graph.  Starts at ``start`` (1: the
+    certificate question), goes up by x1.25 while infeasible, then bisects between the largest
+    gamma found infeasible (at least ``lower``, the necessary bound) and the verified rate of the
+    best P, until they are within ``rtol``, after ``max_solves`` SDPs, or once the verified rate
+    is <= ``enough`` (a block that only has to stay below another block's bound)."""
+    t0 = time.perf_counter()
+    lo, hi, tries = float(lower), None, []
+    g = max(float(start), lo * (1 + rtol))
+    while len(tries) < max_solves:
+        r = graph_lyapunov_sdp(mats, edges, g)
+        tries.append(r)
+        if r["gamma"] is not None:          # any P > 0 bounds the JSR, even from an inaccurate solve
+            hi = r["gamma"] if hi is None else min(hi, r["gamma"])
+        if r["gamma"] is None or r["gamma"] > g * (1 + 1e-9):
+            lo = max(lo, g)
+        if hi is None:
+            g *= 1.25
+            continue
+        if hi - lo <= rtol * hi or (enough is not None and hi <= enough):
+            break
+        g = 0.5 * (lo + hi)
+    return {"upper": hi, "bracket": [lo, hi], "solves": len(tries), "solver": tries[-1]["solver"] if tries else None,
+            "statuses": sorted({t["status"] for t in tries}), "time_s": time.perf_counter() - t0}
+
+
+def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp: str = "auto",
+               sdp_max_states: int = 32, edges: list | None = None) -> dict[str, Any]:
+    """Bounds on the joint spectral radius of the delay-switched linearisation, on the exact
+    reduction of :func:`jsr_reduction` (diagonal blocks; the JSR is the largest block's).
 
     lower (necessary for stability under every admissible delay pattern): the largest
       rho(A_k ... A_1)^(1/k) over closed walks of the delay graph up to ``max_length`` -- a
       periodic delay pattern that repeats such a walk grows like it, so lower > 1 proves that some
       jitter pattern destabilises the linearisation;
-    upper (sufficient): a common quadratic Lyapunov function V = z' P z, P from the Lyapunov
-      equation of the nominal mode (scaled), checked on every walk of length ``max_length``:
-      max |Pi|_P^(1/k) >= JSR, so upper < 1 proves contraction under every pattern."""
-    nominal = mats[(d0, 1)]
-    lower, arg = 0.0, None
-    for k in range(1, max_length + 1):
-        for walk in _walks(d0, amplitude, k):
-            Pm = np.eye(nominal.shape[0])
-            for m in walk:
-                Pm = mats[m] @ Pm
-            r = float(np.max(np.abs(np.linalg.eigvals(Pm)))) ** (1.0 / k)
-            if r > lower:
-                lower, arg = r, walk
+    upper (sufficient): graph-dependent quadratic Lyapunov functions, one P_a per node of the
+      delay graph (the age of the held sample), A_m' P_b A_m <= gamma^2 P_a on every edge a -> b,
+      the smallest gamma by bisection over SDPs (:func:`graph_lyapunov_bound`), on each block of
+      the reduction; upper < 1 proves contraction under every admissible pattern.  (One common P
+      cannot work on the loop: the modes that hold the previous sample have rho = 1, but they
+      cannot repeat beyond the jitter's amplitude.)  Scalar blocks are exact (lower = upper).
+
+    ``sdp``: "auto" runs the SDP when lower < 1 (with lower >= 1 no certificate can exist),
+    "always" on every cell, "off" never; a cell with a block larger than ``sdp_max_states``
+    gets no upper bound.  ``edges``: the switching graph (default: the delay graph of d0 +-
+    amplitude; one node with every mode a self loop is arbitrary switching: one common P)."""
+    t0 = time.perf_counter()
+    edges = delay_graph_edges(d0, amplitude) if edges is None else list(edges)
+    nodes = {a for a, _, _ in edges} | {c for _, _, c in edges}
+    n_states = int(next(iter(mats.values())).shape[0])
+    blocks = jsr_reduction(mats)
+    walks = {k: closed_walks(edges, k) for k in range(1, max_length + 1)}
+    scalar_walks = {k: walks.get(k) or closed_walks(edges, k) for k in range(1, max(max_length, len(nodes)) + 1)}
+    big = [b for b in blocks if b["size"] > 1]
+    small = [b for b in blocks if b["size"] == 1]
+    for b in big:
+        b["lower"], b["walk"] = _walk_lower(b["mats"], walks)
+    if small:
+        vals = {m: np.array([float(b["mats"][m][0, 0]) for b in small]) for m in mats}
+        exact, arg = _scalar_jsr(vals, scalar_walks)
+        for b, v, w in zip(small, exact, arg):
+            b["lower"], b["walk"] = float(v), w
+    top = max(blocks, key=lambda b: b["lower"], default=None)
+    lower = top["lower"] if top else 0.0
+    arg = top["walk"] if top else None
     out = {"lower": lower, "lower_kind": "necessary", "lower_walk": [list(m) for m in arg] if arg else None,
-           "max_length": max_length, "modes": len(mats), "states": int(nominal.shape[0])}
-    rho0 = float(np.max(np.abs(np.linalg.eigvals(nominal))))
-    if rho0 >= 1:
-        out.update(upper=None, upper_kind="sufficient", upper_note="nominal mode not Schur: no Lyapunov function from it")
-        return out
-    r = 0.5 * (1 + rho0)
-    P = scipy.linalg.solve_discrete_lyapunov((nominal / r).T, np.eye(nominal.shape[0]))
-    P = 0.5 * (P + P.T)
-    L = np.linalg.cholesky(P)
-    Li = np.linalg.inv(L)
-    k = max_length
-    upper = 0.0
-    for walk in _walks(d0, amplitude, k) if amplitude else [((d0, 1),) * k]:
-        Pm = np.eye(nominal.shape[0])
-        for m in walk:
-            Pm = mats[m] @ Pm
-        upper = max(upper, float(np.linalg.norm(L.T @ Pm @ Li.T, 2)) ** (1.0 / k))
-    out.update(upper=upper, upper_kind="sufficient",
-               upper_note=f"quadratic norm from the nominal mode's Lyapunov equation, products of length {k}")
+           "max_length": max_length, "modes": len(mats), "states": n_states,
+           "upper": None, "upper_kind": "sufficient", "certified": None}
+    red = {"kind": "exact", "method": "block-triangular permutation common to all modes (strongly connected "
+                                      "components), diagonal similarity, common invariant subspaces",
+           "blocks": sorted((b["size"] for b in big), reverse=True), "scalar_blocks": len(small),
+           "states_in_blocks": int(sum(b["states_before"] for b in blocks)),
+           "largest_dropped_singular_value": max((b["dropped_singular_value"] for b in blocks), default=0.0),
+           "smallest_kept_singular_value": min((b["kept_singular_value"] for b in blocks), default=1.0)}
+    out["reduction"] = red
+    sdp_info: dict[str, Any] = {
+        "method": "graph-dependent quadratic Lyapunov functions (one P per node of the switching graph), "
+                  "A_m' P_b A_m <= gamma^2 P_a on every edge, bisection on gamma",
+        "reduced_size": max(red["blocks"], default=1 if small else 0), "time_s": 0.0, "solver": None, "gamma": None}
+    out["sdp"] = sdp_info
+    import importlib.util
+    if not big:
+        out["upper"] = lower
+        out["certified"] = bool(lower < 1.0)
+        sdp_info["status"] = "exact: only scalar blocks"
+    elif sdp == "off":
+        sdp_info["status"] = "not attempted (sdp off)"
+    elif sdp == "auto" and lower >= 1.0:
+        sdp_info["status"] = "not attempted: the necessary bound is >= 1, no certificate can exist"
+        out["certified"] = False
+    elif importlib.util.find_spec("cvxpy") is None:
+        sdp_info["status"] = "cvxpy not installed: pip install 'uuv-workbench[lmi]' (cvxpy, clarabel, scs)"
+    elif red["blocks"][0] > sdp_max_states:
+        sdp_info["status"] = (f"not attempted: a reduced block has {red['blocks'][0]} states "
+                              f"(> {sdp_max_states}, the SDP size limit)")
+    else:
+        rows: list[dict[str, Any]] = []
+        upper: float | None = max((b["lower"] for b in small), default=0.0)
+        for b in sorted(big, key=lambda b: -b["lower"]):
+            # the block with the largest lower bound is bisected from 1; the others only have to
+            # stay below the bound found so far
+            first = not rows
+            r = graph_lyapunov_bound(b["mats"], edges, b["lower"], start=1.0 if first else max(upper, b["lower"]),
+                                     max_solves=8 if first else 6, enough=None if first else upper)
+            rows.append({"size": b["size"], "states_before": b["states_before"], "lower": b["lower"],
+                         "binding": first, **r})
+            if r["upper"] is None:
+                upper = None
+                break
+            upper = max(upper, r["upper"])
+        sdp_info["blocks"] = rows
+        sdp_info["solver"] = next((r["solver"] for r in rows if r["solver"]), None)
+        sdp_info["time_s"] = float(sum(r["time_s"] for r in rows))
+        if upper is None:
+            sdp_info["status"] = "no certificate: no gamma found within the solves made"
+            out["certified"] = False if lower >= 1 else None
+        else:
+            out["upper"] = upper
+            out["certified"] = bool(upper < 1.0)
+            sdp_info["status"] = ("certificate: every admissible jitter pattern contracts" if upper < 1 else
+                                  "no certificate: the smallest gamma found is >= 1")
+        sdp_info["gamma"] = out["upper"]
+    out["time_s"] = time.perf_counter() - t0
     return out
 
 

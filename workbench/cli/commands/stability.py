@@ -32,6 +32,11 @@ def register(sub) -> None:
                    help="adaptation gain x factor (alpha of paper-gain, gamma(d) of the default gain), as uuvwb sweep")
     p.add_argument("--jsr-length", type=int, default=None,
                    help="product length of the jitter bounds (default: 4 when the scenario's delay jitters)")
+    p.add_argument("--jsr-sdp", choices=("auto", "always", "off"), default="auto",
+                   help="the jitter's sufficient upper bound (graph-dependent quadratic Lyapunov functions by SDP on "
+                        "the exact block reduction): auto = where the necessary lower bound is < 1 (default)")
+    p.add_argument("--jsr-sdp-states", type=int, default=32, metavar="N",
+                   help="largest reduced block the SDP is run on (default 32)")
     p.add_argument("--no-certificate", action="store_true", help="skip the sector certificate of the tau_2 root")
     p.add_argument("--compare-sweep", default=None, metavar="DIR",
                    help="a sweep folder (uuvwb sweep --out DIR) on the same grid: score the prediction against its "
@@ -46,6 +51,18 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def jitter_text(j) -> str:
+    """The jitter bounds of one cell: the necessary lower bound and the SDP's sufficient upper one."""
+    if not j:
+        return ""
+    up = "-" if j.get("upper") is None else f"{j['upper']:.4f}"
+    verdict = {True: "certified", False: "not certified", None: "undecided"}[j.get("certified")]
+    sdp = j.get("sdp") or {}
+    how = "" if j.get("upper") is not None else f" ({sdp.get('status', 'no SDP')})"
+    return (f"; jitter +-{j.get('amplitude', '?')}: JSR in [{j['lower']:.4f} (necessary), {up} (sufficient)] "
+            f"{verdict}{how}")
+
+
 def run(args) -> int:
     base = load_scenario(args.scenario)
     if args.out:
@@ -56,7 +73,7 @@ def run(args) -> int:
                          delay_steps=tuple(parse_list("--delay-steps", args.delay_steps, int, min=0, max=500)),
                          controllers=tuple(parse_list("--controller", args.controller, str)),
                          certify=not args.no_certificate, gain_scale=args.gain_scale,
-                         jsr_length=args.jsr_length)
+                         jsr_length=args.jsr_length, jsr_sdp=args.jsr_sdp, jsr_sdp_max_states=args.jsr_sdp_states)
     if args.out:
         from workbench.base.outputs import check_out_dir
         check_out_dir(args.out, "stability", force=args.force)     # before the work, not after
@@ -98,7 +115,8 @@ def run(args) -> int:
         frozen = "" if c["spectral_radius_U_states"] is None else f"  (U frozen {c['spectral_radius_U_frozen']:.4f})"
         cert = {True: "certified", False: "not certified", None: "-"}[c["certified"]]
         print(f"  {c['controller']:<12} h={c['h']:<5g} d={c['d']:<2d} rho={c['spectral_radius']:.4f} "
-              f"{'stable  ' if c['stable'] else 'UNSTABLE'} {cert:<13} dominant {dom['dof']}/{dom['part']}{frozen}")
+              f"{'stable  ' if c['stable'] else 'UNSTABLE'} {cert:<13} dominant {dom['dof']}/{dom['part']}{frozen}"
+              f"{jitter_text(c.get('jsr'))}")
     for ctrl, b in res["boundaries"].items():
         print(f"  {ctrl}: d*(h) = {b['d_star']}; h*(d) = {b['h_star']}")
     for a in res["agreement"]:
