@@ -381,6 +381,15 @@ def find_records(*dirs: str | Path) -> list[tuple[Path, Record]]:
 def plain(obj: Any) -> Any:
     """Strict-JSON view of results for printing: dataclasses -> dicts, arrays -> lists, numpy
     scalars -> numbers, non-finite floats -> None (JSON has no inf/NaN)."""
+    t = type(obj)
+    if t is str or t is int or t is bool or obj is None:   # the common leaves first (a sweep's
+        return obj                                         # records are mostly these)
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is dict:
+        return {k if type(k) is str else str(k): plain(v) for k, v in obj.items()}
+    if t is list:
+        return [plain(v) for v in obj]
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, np.ndarray):

@@ -136,8 +136,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
 
 def run_batch_task(batch, run_batch: Callable) -> list[dict[str, Any]]:
     """The Dask task: ``run_batch(batch)`` (:func:`workbench.studies.sweep.run_batch`, pickled by
-    reference), each record's ``run`` naming the worker (its Dask address) that ran it."""
+    reference), each record's ``run`` naming the worker (its Dask address) that ran it.  The
+    records come back without their scenario (the client has it; less to send per task)."""
     recs = run_batch(batch)
+    for r in recs:
+        r.pop("scenario", None)
     try:
         from distributed import get_worker
         addr = get_worker().address
@@ -147,6 +150,15 @@ def run_batch_task(batch, run_batch: Callable) -> list[dict[str, Any]]:
         for r in recs:
             r["run"] = dict(r["run"], worker=addr)
     return recs
+
+
+def _translated(done):
+    """The (future, result) pairs of ``done``, a worker's missing compiler as a bad-input error."""
+    try:
+        yield from done
+    except CompilerUnavailable as exc:
+        raise SpecError("--engine", f"a worker has no working C compiler ({exc}); "
+                                    "install gcc there or use --engine vm") from None
 
 
 def run_batches_on_dask(make: Callable[[int], list], run_batch: Callable,
@@ -171,13 +183,11 @@ def run_batches_on_dask(make: Callable[[int], list], run_batch: Callable,
                              retries=int(retries), pure=False)
         pending = set(futures)
         try:
-            for fut in as_completed(futures):
+            # results come with the completion events (no round trip per task); a task's
+            # exception (after its retries) is raised here
+            done = as_completed(futures, with_results=True, raise_errors=True)
+            for fut, recs in _translated(done):
                 pending.discard(fut)
-                try:
-                    recs = fut.result()   # a task's exception (after its retries) is raised here
-                except CompilerUnavailable as exc:
-                    raise SpecError("--engine", f"a worker has no working C compiler ({exc}); "
-                                                "install gcc there or use --engine vm") from None
                 store(recs)
                 fut.release()
         except BaseException:

@@ -361,9 +361,16 @@ def function_groups(cases: list[Case]) -> dict[tuple, list[Case]]:
     """Cases grouped by the closed-loop Function they run (and their horizon)."""
     from workbench.sim.simulate import function_key
     groups: dict[tuple, list[Case]] = {}
+    # the noise section (levels, seed) is run-time data of the Function: cases differing only
+    # there share a key, so each distinct rest of the scenario is parsed and checked once
+    known: dict[str, tuple] = {}
     for c in cases:
-        sc = controller_scenario(Scenario.from_dict(c.scenario), c.controller)
-        groups.setdefault((c.controller, function_key(sc), sc.steps), []).append(c)
+        rest = json.dumps([c.controller, {k: v for k, v in c.scenario.items() if k != "noise"}],
+                          sort_keys=True, default=str)
+        if rest not in known:
+            sc = controller_scenario(Scenario.from_dict(c.scenario), c.controller)
+            known[rest] = (c.controller, function_key(sc), sc.steps)
+        groups.setdefault(known[rest], []).append(c)
     return groups
 
 
@@ -507,8 +514,11 @@ def run_cases(cases: list[Case], out: str | Path, *, jobs: int | None = None,
     if scheduler is not None or workers is not None:
         from workbench.studies.cluster import run_batches_on_dask
 
+        scenario_of = {c.case_id: c.scenario for c in todo}
+
         def _store(recs) -> None:
-            fresh = [r for r in recs if r["case_id"] in todo_ids]   # a retried task never writes twice
+            # a retried task never writes twice; the scenario stayed here (tasks return without it)
+            fresh = [dict(r, scenario=scenario_of[r["case_id"]]) for r in recs if r["case_id"] in todo_ids]
             for rec in fresh:
                 write_record(cases_dir, rec)
             _take(fresh)
