@@ -148,3 +148,17 @@ def test_case_study_cell_has_lower_below_upper_and_a_certificate(case_study_cell
         for m in long_walks[i]:
             P = mats[m] @ P
         assert float(np.max(np.abs(np.linalg.eigvals(P)))) ** (1 / 9) <= j["upper"] + 1e-9
+
+
+def test_jitter_table_verdicts():
+    from workbench.studies.stability import JITTER_TABLE_HEADER, jitter_table
+    cells = [{"controller": "c", "h": 0.1, "d": 3, "jsr": {"lower": 0.9, "upper": 0.92, "certified": True,
+                                                             "amplitude": 1, "sdp": {"reduced_size": 8, "time_s": 2.0}}},
+             {"controller": "c", "h": 0.2, "d": 5, "jsr": {"lower": 1.07, "upper": None, "certified": False,
+                                                             "amplitude": 1, "sdp": {"reduced_size": 10}}},
+             {"controller": "c", "h": 0.2, "d": 3, "jsr": {"lower": 0.99, "upper": 1.01, "certified": False,
+                                                             "amplitude": 1, "sdp": {}}},
+             {"controller": "c", "h": 0.1, "d": 0, "jsr": None}]
+    rows = jitter_table(cells)
+    assert [r[6] for r in rows] == ["certified", "unstable pattern", "undecided"]
+    assert all(len(r) == len(JITTER_TABLE_HEADER) for r in rows)

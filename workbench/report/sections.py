@@ -385,6 +385,14 @@ def render_predicted_stability(records, ctx) -> list[Section]:
         Table(["controller", "cells", "simulated unstable", "recall", "false-alarm rate", "boundary error [grid steps]"],
               rows, "Agreement of the linearised prediction with the simulations."),
     ]
+    from workbench.studies.stability import JITTER_TABLE_HEADER, jitter_table
+    jrows = jitter_table(c for c in study.cells if c["controller"] in ctrls)
+    if jrows:
+        blocks.append(Table(JITTER_TABLE_HEADER, jrows,
+                            "Delay jitter as a switched system: bounds on the joint spectral radius of the "
+                            "linearisation (docs/delays.md).  Lower: closed walks of the delay graph (> 1: some "
+                            "jitter pattern destabilises); upper: one quadratic Lyapunov function per delay-graph "
+                            "node by SDP on an exact reduction (< 1: every pattern contracts)."))
     return [Section("Predicted stability boundary against the simulations", "predicted-stability", blocks)]
 
 

@@ -28,7 +28,11 @@ What the numbers mean:
   (e.g. default, h = 0.1 s, d = 8: 0.994 frozen, 1.021 with U).  Without leakage (paper-gain) the
   fixed points form a continuum along U: those modes sit at 1 and are counted as neutral.
 * ``certified``: the sufficient sector (small-gain) test of the full law with its root, locally
-  (:func:`sector_certificate`); ``jsr``: bounds under the scenario's delay jitter; ``stable_switched``:
+  (:func:`sector_certificate`); ``jsr``: bounds on the joint spectral radius under the scenario's
+  delay jitter (:func:`jsr_bounds`): ``lower`` necessary (closed walks of the delay graph: > 1
+  proves that some jitter pattern destabilises the linearisation), ``upper`` sufficient (one
+  quadratic Lyapunov function per delay-graph node by SDP, on an exact block reduction),
+  ``certified`` = upper < 1 (every admissible jitter pattern contracts); ``stable_switched``:
   ``stable`` and the jitter's necessary condition (JSR lower bound < 1).
 * Misses against simulation come from what a linearisation at rest cannot see: quadratic drag
   |nu_i| nu has zero slope at rest (sway, roll and yaw have no linear damping on the default
@@ -1261,6 +1265,27 @@ def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp:
         sdp_info["gamma"] = out["upper"]
     out["time_s"] = time.perf_counter() - t0
     return out
+
+
+def jitter_table(cells: Iterable[dict[str, Any]]) -> list[list[Any]]:
+    """One row per jittered cell: controller, h, d, amplitude, the JSR bounds (lower necessary,
+    upper sufficient), the verdict and the SDP's reduced size and time.  Verdict: "certified"
+    (upper < 1: every admissible jitter pattern contracts), "unstable pattern" (lower > 1: some
+    pattern destabilises the linearisation), else "undecided"."""
+    rows = []
+    for c in cells:
+        j = c.get("jsr")
+        if not j:
+            continue
+        verdict = ("certified" if j.get("certified") else "unstable pattern" if j["lower"] > 1.0 else "undecided")
+        sdp = j.get("sdp") or {}
+        rows.append([c["controller"], c["h"], c["d"], j.get("amplitude"), j["lower"], j.get("upper"), verdict,
+                     sdp.get("reduced_size"), sdp.get("time_s")])
+    return rows
+
+
+JITTER_TABLE_HEADER = ["controller", "h [s]", "d", "jitter ±", "JSR lower (necessary)", "JSR upper (sufficient, SDP)",
+                       "verdict", "largest reduced block", "SDP time [s]"]
 
 
 # ------------------------------------------------------------------ agreement with simulation
