@@ -35,6 +35,19 @@ def pytest_configure(config):
         os.environ["UUVWB_CACHE"] = tempfile.mkdtemp(prefix="uuvwb-test-cache-")
 
 
+# The default report and the documentation site are session fixtures that take minutes to
+# build.  Run in parallel (``-n auto --dist loadgroup``, the README's test command), every test that
+# uses one of them goes to the same worker, so each is built once while the other workers run the
+# rest of the suite.
+SHARED_BUILDS = ("default_report", "site")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if any(name in item.fixturenames for name in SHARED_BUILDS):
+            item.add_marker(pytest.mark.xdist_group("report-and-site"))
+
+
 @pytest.fixture(scope="session")
 def default_report(tmp_path_factory):
     """``uuvwb report`` on the default scenario, built once per session: (folder, summary).

@@ -143,3 +143,15 @@ def test_nothing_inside_the_repository_is_named_like_the_developer_documents():
     names = [p for p in ROOT.rglob("*") if ".git" not in p.parts and ".venv" not in p.parts
              and (p.name == "DESIGN.md" or (p.is_dir() and p.name == "shared"))]
     assert not names, names
+
+
+def test_ci_runs_the_readme_test_command():
+    """README states two set-up commands; .ci/run must call the second one (the tests) as stated."""
+    readme = (ROOT / "README.md").read_text()
+    commands = [ln.strip() for ln in readme.splitlines() if ln.startswith("    python3 -m venv .venv && ")]
+    assert len(commands) == 2, commands
+    test_cmd = commands[1]
+    assert "pytest" in test_cmd and "pytest" not in commands[0]
+    pytest_part = test_cmd.split("&&")[-1].strip()
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert pytest_part in ci, (pytest_part, ci)
