@@ -14,7 +14,6 @@ import pytest
 from workbench.cli.main import main
 from workbench.report.build import build_report, render_report
 
-STABILITY_SECTION = "Predicted stability boundary against the simulations"
 EXPECTED_SECTIONS = ("model", "conditions", "case-study", "prediction", "verification", "residual",
                      "stability-map", "influence", "provenance")
 
@@ -56,10 +55,11 @@ def test_report_files(report):
     assert {"modes_default.png", "modes_baselines.png", "diagnostics_default.png", "boundary.png",
             "map_default.png", "map_fixed-zero.png"} <= set(figs)
     for name in ("scenario", "model-card", "conditions", "case-study", "bounds", "verification", "residual",
-                 "sweep", "influence"):
+                 "sweep", "stability", "influence"):
         assert (out / "data" / f"{name}.json").is_file(), name
-    # the default report runs every study but the linearised stability one (report --from adds it)
-    assert summary["figures"] == figs and summary["absent"] == [STABILITY_SECTION]
+    # the default report runs every study, the linearised stability one included: nothing is absent
+    assert "predicted_boundary.png" in figs
+    assert summary["figures"] == figs and summary["absent"] == []
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]   # no staging left
 
 
@@ -77,16 +77,44 @@ def test_default_map_grid_is_stated_in_text(report):
     assert f"M_lower=M: {ha:.4g} s" in md
 
 
+def test_map_section_draws_the_predicted_boundary_with_its_agreement(report):
+    out, _ = report
+    md = (out / "report.md").read_text()
+    sec = md[md.index("## Stability map over (h, T_d)"):md.index("## Influence ranking")]
+    sec = sec[sec.index("Predicted stability boundary over the map"):]
+    assert "figures/predicted_boundary.png" in sec
+    from workbench.studies.stability import StabilityStudy
+    from workbench.studies.sweep import SweepSummary
+    st, sw = StabilityStudy.load(out / "data"), SweepSummary.load(out / "data", "sweep")
+    # the study ran on the map's own cells and controllers
+    assert ({(c["controller"], c["h"], c["d"]) for c in st.cells}
+            == {(c["controller"], c["h"], c["d"]) for c in sw.cells})
+    # the agreement row, recounted here from the two saved records
+    for ctrl in ("default", "fixed-zero"):
+        pred = {(c["h"], c["d"]): c["spectral_radius"] < 1 for c in st.cells if c["controller"] == ctrl}
+        sim = {(c["h"], c["d"]): c["class"] == "stable" for c in sw.cells if c["controller"] == ctrl}
+        unstable = [k for k in sim if not sim[k]]
+        hits = sum(not pred[k] for k in unstable)
+        alarms = sum(not pred[k] for k in sim if sim[k])
+        row = [x.strip() for x in next(ln for ln in sec.splitlines() if ln.startswith(f"| {ctrl} |")).strip("|").split("|")]
+        assert int(row[1]) == len(sim) and int(row[2]) == len(unstable)
+        assert row[3] == (f"{hits / len(unstable):.4g}" if unstable else "—")
+        assert int(row[4]) == alarms
+        misses = [k for k in unstable if pred[k]]
+        # cells called stable that the map does not find stable are explained with the amplitude
+        assert (f"`{ctrl}`: {len(misses)} cell" in sec and "cannot see amplitude" in sec) if misses else True
+
+
 def test_render_from_saved_results_evaluates_nothing(report, tmp_path, monkeypatch):
     out, _ = report
     forbid_evaluation(monkeypatch)
     summary = render_report([out / "data"], tmp_path / "again")
-    assert summary["absent"] == [STABILITY_SECTION]
+    assert summary["absent"] == []
     a = (out / "report.md").read_text()
     b = (tmp_path / "again" / "report.md").read_text()
-    def strip(text):   # the render time, and the source folders named in "Absent results", differ
-        text = re.sub(r"render time \[s\] \| [0-9.]+", "", text)
-        return re.sub(r"from \([^)]*\); they were not recomputed", "from (...); they were not recomputed", text)
+    def strip(text):   # the render time differs
+        return re.sub(r"render time \[s\] \| [0-9.]+", "", text)
+    assert "Predicted stability boundary over the map" in b
     assert strip(a) == strip(b)
 
 

@@ -44,6 +44,9 @@ class SectionSpec:
     render: Callable[[dict[str, list[Any]], RenderContext], list[Section]]
 
 
+PREDICTED_TITLE = "Predicted stability boundary over the map"    # drawn in the stability map section
+
+
 def _one(records: dict[str, list[Any]], kind: str):
     return records[kind][-1]
 
@@ -283,6 +286,7 @@ def render_stability(records, ctx) -> list[Section]:
         blocks.append(Figure(ctx.figure(boundary_figure(list(s.cells), ha), f"boundary{sfx}.png"),
                              "Stability boundary in the (h, T_d) plane: simulated (largest stable T_d = d h per h) "
                              "and analytic (h_max of (55)-(57))."))
+        blocks += predicted_boundary_blocks(records.get("stability") or [], s, ctx, sfx)
         blocks.append(Table(["controller", "condition", "h [s]", "largest stable d", "largest stable T_d [s]"],
                             [[r["controller"], r["condition"], r["h"], r["largest_stable_d"],
                               None if r["largest_stable_d"] is None else r["largest_stable_d"] * r["h"]]
@@ -348,43 +352,127 @@ SECTIONS: list[SectionSpec] = [
     SectionSpec("residual", "Residual set B₀* (51)-(54)", ("residual",), "`uuvwb report`", render_residual),
     SectionSpec("stability-map", "Stability map over (h, T_d) (Section 7.3)", ("sweep-summary",),
                 "`uuvwb sweep --out DIR` (then `uuvwb report --from DIR`)", render_stability),
-    SectionSpec("predicted-stability", "Predicted stability boundary against the simulations",
-                ("stability", "sweep-summary"),
-                "`uuvwb sweep --out S` and `uuvwb stability --out P` on the same grid, then `uuvwb report --from S P`",
-                lambda records, ctx: render_predicted_stability(records, ctx)),
+    # drawn inside the stability map section (predicted_boundary_blocks); listed here so that a
+    # folder with a map and no stability study names what is missing
+    SectionSpec("predicted-stability", PREDICTED_TITLE, ("stability", "sweep-summary"),
+                "`uuvwb report` (or `uuvwb stability --out P` on the sweep's grid, then `uuvwb report --from S P`)",
+                lambda records, ctx: []),
     SectionSpec("influence", "Influence ranking", ("influence",), "`uuvwb influence --out DIR`", render_influence),
 ]
 
 
 # ------------------------------------------------------------------ predicted stability
-def render_predicted_stability(records, ctx) -> list[Section]:
-    """The linearised study's boundary d*(h) over the sweep's simulated cells, and how well the
-    prediction agrees (recall of the simulated-unstable cells, false alarms, boundary distance)."""
+
+
+def _span(values, digits: int = 2) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.{digits}f}" if round(lo, digits) == round(hi, digits) else f"{lo:.{digits}f}-{hi:.{digits}f}"
+
+
+def _explain_misses(ctrl: str, a: dict[str, Any], study, summary) -> list[str]:
+    """Sentences on the cells where the prediction and the map disagree, from the saved numbers."""
+    thr = float(summary.poor_threshold_m)
+    sim: dict[tuple, dict] = {}
+    for c in summary.cells:                 # worst over the map's conditions, as the agreement
+        if c["controller"] != ctrl:
+            continue
+        k = (round(float(c["h"]), 12), int(c["d"]))
+        w = sim.setdefault(k, {"classes": set(), "rms": [], "man": []})
+        w["classes"].add(c["class"])
+        if c.get("rms_pos_err_last20_m_max") is not None:
+            w["rms"].append(float(c["rms_pos_err_last20_m_max"]))
+        if c.get("max_pos_err_maneuver_m_max") is not None:
+            w["man"].append(float(c["max_pos_err_maneuver_m_max"]))
+    pcell = {(round(float(c["h"]), 12), int(c["d"])): c for c in study.cells if c["controller"] == ctrl}
+    out = []
+    missed = [m for m in a["misses"] if m["predicted"] == "stable"]
+    if missed:
+        keys = [(round(float(m["h"]), 12), int(m["d"])) for m in missed]
+        diverged = [k for k in keys if "unstable" in sim[k]["classes"]]
+        poor = [k for k in keys if k not in diverged]
+        offs = [pcell[k]["fixed_point"]["position_offset_m"] for k in keys]
+        man = [max(sim[k]["man"]) for k in keys if sim[k]["man"]]
+        rms = [max(sim[k]["rms"]) for k in poor if sim[k]["rms"]]
+        rhos = [pcell[k]["spectral_radius"] for k in keys]
+        txt = (f"`{ctrl}`: {len(missed)} cell{'s' if len(missed) != 1 else ''} the linearisation calls stable "
+               f"(ρ {_span(rhos, 3)}) {'are' if len(missed) != 1 else 'is'} not `stable` in the map "
+               f"({len(poor)} bounded-poor, {len(diverged)} diverged). The linear test cannot see amplitude: at "
+               f"the hold point of these cells the loop rests {_span(offs, 3)} m from the reference, but the "
+               "manoeuvre " + (f"drives the position error to {_span(man)} m" if man else "moves the loop away from it")
+               + (f" and leaves an rms error of {_span(rms)} m over the last 20 s (a `stable` cell needs ≤ "
+                  f"{fmt(thr)} m)" if rms else "")
+               + (f"; {len(diverged)} of them diverge: a manoeuvre can destabilise a cell the linearisation "
+                  "calls stable" if diverged else ""))
+        far = [k for k, o in zip(keys, offs) if o > thr]
+        if far:
+            txt += (f". In {len(far)} of them the hold fixed point itself lies more than {fmt(thr)} m from the "
+                    "reference, so even a hold would not pass as `stable`")
+        out.append(txt + ".")
+    alarms = [m for m in a["misses"] if m["predicted"] == "unstable"]
+    if alarms:
+        keys = [(round(float(m["h"]), 12), int(m["d"])) for m in alarms]
+        rhos = [m["spectral_radius"] for m in alarms]
+        dofs: dict[str, int] = {}
+        for k in keys:
+            dof = (pcell[k].get("dominant") or {}).get("dof") or "-"
+            dofs[dof] = dofs.get(dof, 0) + 1
+        dof, n_dof = max(dofs.items(), key=lambda kv: kv[1])
+        rms = [max(sim[k]["rms"]) for k in keys if sim[k]["rms"]]
+        frozen = [pcell[k]["spectral_radius_U_frozen"] for k in keys
+                  if pcell[k].get("adapts") and pcell[k].get("spectral_radius_U_frozen") is not None
+                  and pcell[k]["spectral_radius_U_frozen"] < 1.0]
+        txt = (f"`{ctrl}`: {len(alarms)} cell{'s' if len(alarms) != 1 else ''} the linearisation calls unstable "
+               f"(ρ {_span(rhos, 4)}) {'stay' if len(alarms) != 1 else 'stays'} `stable` in the map: the dominant "
+               f"mode is {dof} in {n_dof} of them, while the class reads the position error only"
+               + (f" ({_span(rms, 3)} m rms over the last 20 s, below {fmt(thr)} m)" if rms else ""))
+        if frozen:
+            txt += (f"; in {len(frozen)} of them ρ with U frozen is below 1 ({_span(frozen, 3)}): the growing mode "
+                    "goes through the adaptation")
+        out.append(txt + ".")
+    return out
+
+
+def predicted_boundary_blocks(studies: list[Any], summary, ctx, sfx: str = "") -> list[Any]:
+    """The linearised study's boundary d*(h) over the map's simulated cells and how well the
+    prediction agrees (recall of the simulated-unstable cells, false alarms, boundary distance in
+    grid steps), with the disagreements explained from the saved numbers.  ``studies``: the saved
+    stability records; the last one that shares a controller and cells with ``summary`` is drawn."""
     from workbench.report.stability_maps import predicted_boundary_figure
     from workbench.studies.stability import agreement
-    study, sweep = _one(records, "stability"), _one(records, "sweep-summary")
-    cells = list(sweep.cells)
+    cells = list(summary.cells)
+    sim_keys = {(c["controller"], round(float(c["h"]), 12), int(c["d"])) for c in cells}
+    study = next((st for st in reversed(studies)
+                  if any((c["controller"], round(float(c["h"]), 12), int(c["d"])) in sim_keys for c in st.cells)),
+                 None)
+    if study is None:
+        return [Para("No saved stability study shares a controller and a cell with this map: the predicted "
+                     "boundary is not drawn.")] if studies else []
     ctrls = [c for c in study.controllers if any(s["controller"] == c for s in cells)]
-    if not ctrls:
-        return [Section("Predicted stability boundary against the simulations", "predicted-stability",
-                        [Para("The saved stability study and sweep share no controller: nothing to compare.")])]
     agr = {c: agreement(study, cells, c) for c in ctrls}
     hs = sorted({float(c["h"]) for c in study.cells})
     ds = sorted({int(c["d"]) for c in study.cells})
-    rows = [[c, a["cells"], a["simulated_unstable"], a["recall"], a["false_alarm_rate"], a["boundary_max_steps"]]
-            for c, a in agr.items()]
+    rows = [[c, a["cells"], a["simulated_unstable"], a["recall"], a["false_alarms"], a["false_alarm_rate"],
+             a["boundary_max_steps"]] for c, a in agr.items()]
     blocks: list[Any] = [
-        Para("For each (h, d) the one-sample closed-loop map (the Function the simulation runs) is linearised at "
-             "its fixed point under a hold reference; a cell is predicted stable when the spectral radius is "
-             "below 1 (the τ₂ root of (40), where the law has one, left out).  Grid: h = "
+        Para(f"{PREDICTED_TITLE} (`uuvwb stability`): for each (h, d) the one-sample closed-loop map (the Function "
+             "the simulation runs) is linearised at its fixed point under a hold reference with constant delay; a "
+             "cell is predicted stable when the spectral radius ρ is below 1 (the τ₂ root of (40), where the law "
+             "has one, left out; with U as states when the law adapts).  Grid: h = "
              + ", ".join(f"{h:g}" for h in hs) + " s; d = " + ", ".join(str(d) for d in ds)
              + f" samples; controllers: {', '.join(ctrls)}.  A simulated cell counts as stable when its "
-             "sweep class is `stable`."),
-        Figure(ctx.figure(predicted_boundary_figure(study, cells, ctrls, agreements=agr), "predicted_boundary.png"),
-               "Simulated cells by class, with the predicted boundary d*(h) of the linearisation."),
-        Table(["controller", "cells", "simulated unstable", "recall", "false-alarm rate", "boundary error [grid steps]"],
-              rows, "Agreement of the linearised prediction with the simulations."),
+             "class is `stable` (every other class counts as unstable)."),
+        Figure(ctx.figure(predicted_boundary_figure(study, cells, ctrls, agreements=agr),
+                          f"predicted_boundary{sfx}.png"),
+               "The map's simulated cells by class, with the predicted boundary d*(h) of the linearisation (blue), "
+               "cells it calls unstable marked x, ρ written in each cell."),
+        Table(["controller", "cells", "simulated unstable", "recall", "false alarms", "false-alarm rate",
+               "boundary distance [grid steps]"], rows,
+              "Agreement of the linearised prediction with the map: recall of the simulated-unstable cells, "
+              "false alarms among the simulated-stable ones, and the largest distance between the predicted and "
+              "the simulated d*(h) in grid steps of d."),
     ]
+    for c, a in agr.items():
+        blocks += [Para(t) for t in _explain_misses(c, a, study, summary)]
     from workbench.studies.stability import JITTER_TABLE_HEADER, jitter_table
     jrows = jitter_table(c for c in study.cells if c["controller"] in ctrls)
     if jrows:
@@ -393,7 +481,7 @@ def render_predicted_stability(records, ctx) -> list[Section]:
                             "linearisation (docs/delays.md).  Lower: closed walks of the delay graph (> 1: some "
                             "jitter pattern destabilises); upper: one quadratic Lyapunov function per delay-graph "
                             "node by SDP on an exact reduction (< 1: every pattern contracts)."))
-    return [Section("Predicted stability boundary against the simulations", "predicted-stability", blocks)]
+    return blocks
 
 
 def register_section(spec: SectionSpec, before: str | None = None) -> None:

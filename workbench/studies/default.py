@@ -16,6 +16,8 @@ bounds             bounds               :func:`workbench.studies.bounds.bounds_r
 verification       verification         :func:`workbench.studies.verification.verification_study`
 residual           residual             :func:`workbench.studies.residual.residual_record`
 sweep              sweep-summary        :func:`workbench.studies.sweep.sweep_summary` (cases in sweep/cases)
+stability          stability            :func:`workbench.studies.stability.run_stability` on the map's h, d and
+                                        controllers, with its agreement with the map's cells
 influence          influence            :func:`workbench.studies.influence.influence_study` (cases in influence/cases)
 =================  ===================  =====================================================
 """
@@ -38,9 +40,49 @@ FULL_MAP = dict(h=(0.02, 0.05, 0.1, 0.2), delay_steps=(0, 1, 2, 3, 5, 8), seeds=
                 m_lower=("M", 0.8, "M_RB"), noise_std=(0.0, 1e-2))
 
 
+def stability_record(sc: Scenario, plan, summary, *, full: bool = False,
+                     step: Callable[[str], None] | None = None):
+    """The linearised stability study on the map's own h, d and controllers, scored against the
+    map's cells (:meth:`workbench.studies.stability.StabilityStudy.with_agreement`).
+
+    The report-sized study leaves out the jitter bounds (the map is scored on the constant-delay
+    verdict ``stable``; the JSR products cost ~10x the rest of a cell) and runs the (controller, h)
+    groups on two processes; the sector certificate stays on (the default and fixed-U laws have
+    no root term, so it costs nothing there).  ``full`` keeps the study's own defaults."""
+    import os
+
+    from workbench.studies.stability import StabilityPlan, run_stability
+    step = step or (lambda s: None)
+    splan = StabilityPlan(h=tuple(plan.h), delay_steps=tuple(plan.delay_steps), controllers=tuple(plan.controllers),
+                          jsr_length=None if full else 0)
+    jobs = min(2, os.cpu_count() or 1)
+    study = run_stability(sc, splan, jobs=jobs,
+                          progress=lambda k, n: step(f"stability study {k}/{n} cells") if k == n and n else None)
+    return study.with_agreement(summary, "sweep")
+
+
 def run_default_studies(sc: Scenario, data: str | Path, *, full: bool = False,
                         step: Callable[[str], None] | None = None) -> list[str]:
-    """Run every default study on ``sc`` and save its record into ``data``; the names saved."""
+    """Run every default study on ``sc`` and save its record into ``data``; the names saved.
+
+    numpy's BLAS runs on one thread here: the studies' matrices are small (at most ~1.5k) and the
+    sweep and the stability study already keep both cores busy with worker processes; OpenBLAS's
+    own threads on top made an eigenvalue problem of 200 states ~4x slower on this machine."""
+    with _one_blas_thread():
+        return _run_default_studies(sc, data, full=full, step=step)
+
+
+def _one_blas_thread():
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:        # an optional speed-up only
+        import contextlib
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _run_default_studies(sc: Scenario, data: str | Path, *, full: bool = False,
+                         step: Callable[[str], None] | None = None) -> list[str]:
     from workbench.control.variants import CASE_STUDY_VARIANTS, CONTROLLER_VARIANTS, apply_controller_variant
     from workbench.spec.scenario import scenario_record
     from workbench.studies.bounds import bounds_record
@@ -77,8 +119,9 @@ def run_default_studies(sc: Scenario, data: str | Path, *, full: bool = False,
     plan = SweepPlan(controllers=tuple(CONTROLLER_VARIANTS), **FULL_MAP) if full else SweepPlan(**REPORT_MAP)
     run = run_sweep(sc, plan, data / "sweep", engine="auto" if full else "vm",
                     progress=lambda k, n: step(f"stability map {k}/{n}") if k == n else None)
-    save(sweep_summary(sc, plan, run.records, run_info={"computed_now": run.computed, "skipped": run.skipped}),
-         "sweep")
+    summary = sweep_summary(sc, plan, run.records, run_info={"computed_now": run.computed, "skipped": run.skipped})
+    save(summary, "sweep")
+    save(stability_record(sc, plan, summary, full=full, step=step), "stability")
     base = sc if full else sc.replace(duration_s=30.0)
     save(influence_study(base, data / "influence", seeds=2 if full else 1), "influence")
     return saved

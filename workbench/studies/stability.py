@@ -75,6 +75,7 @@ N0 = 100_000          # step index at which the loop is linearised (past every w
 NEWTON_TOL = 1e-10    # max |z_next - z| at the fixed point (states in SI units)
 ZERO_TOL = 1e-12      # relative size below which a Jacobian entry counts as a structural zero
 NEUTRAL_TOL = 1e-9    # |lambda - 1| of an adaptation mode along a continuum of fixed points
+U_ROW_CHUNKS = 6      # blocks of U_next rows differentiated apart (LoopJacobian.build)
 
 
 # ------------------------------------------------------------------ the map and its Jacobian
@@ -110,14 +111,35 @@ class LoopJacobian:
 
     @classmethod
     def build(cls, scenario: Scenario) -> "LoopJacobian":
+        """The Jacobian is built in pieces, which gives the same matrix as one ``ca.jacobian`` of
+        z_next (to round-off) at a fraction of the build time:
+
+        * with adaptation, the 540 rows of U_next (structurally dense: the gradient reads almost
+          every state) are differentiated in U_ROW_CHUNKS blocks of rows, the rest in one: CasADi's
+          colouring of one 1.5k x 1.5k pattern with a dense 540-row block costs ~2x more than that
+          of the blocks (6 s against 3.4 s for the default law at h = 0.1 s, D_max = 17);
+        * without adaptation, U is a frozen parameter (its rows are unit rows, the analysis leaves
+          it out as pass-through): its columns are not differentiated and stay zero, which cuts
+          the build ~10x and each evaluation ~9x (fixed U = 0: 7 s to 0.7 s, 0.48 s to 0.055 s)."""
         t0 = time.perf_counter()
         cl = build_closed_loop(scenario)
-        z, u = ca.MX.sym("z", cl.layout.size), ca.MX.sym("u", N_INPUT)
+        lay = cl.layout
+        ua, ub = lay.offsets["U"][:2]
+        frozen_U = scenario.controller.adaptation == "off"
+        # z as three symbols (before U, U, after U), so the columns of U can be left out
+        z1, zU, z2 = ca.MX.sym("z1", ua), ca.MX.sym("zU", ub - ua), ca.MX.sym("z2", lay.size - ub)
+        z, u = ca.vertcat(z1, zU, z2), ca.MX.sym("u", N_INPUT)
         # inlined: the derivative follows only the graph of z_next (the outputs' square roots,
         # |position error| and |U_i|_F, have no derivative at zero and would give 0 * inf = NaN
         # in a reverse sweep through the call node)
         zn = cl.run_step.call([z, u], True, False)[0]
-        jac = ca.Function("closed_loop_jacobian", [z, u], [ca.jacobian(zn, z)], ["z", "u"], ["dz_next_dz"])
+        if frozen_U:
+            J = ca.horzcat(ca.jacobian(zn, z1), ca.MX(lay.size, ub - ua), ca.jacobian(zn, z2))
+        else:
+            n = U_ROW_CHUNKS
+            cuts = [0, ua] + [ua + (ub - ua) * k // n for k in range(1, n)] + [ub, lay.size]
+            J = ca.vertcat(*[ca.jacobian(zn[a:b], z) for a, b in zip(cuts[:-1], cuts[1:]) if b > a])
+        jac = ca.Function("closed_loop_jacobian", [z, u], [J], ["z", "u"], ["dz_next_dz"])
         return cls(loop=cl, jacobian=jac, build_time_s=time.perf_counter() - t0)
 
     @property
@@ -517,7 +539,7 @@ class StabilityPlan:
     delay_steps: tuple[int, ...]
     controllers: tuple[str, ...] = ("fixed-zero", "fixed-ustar", "default")
     certify: bool = True
-    jsr_length: int | None = None      # product length for the jitter bound; None: 4 when the scenario jitters
+    jsr_length: int | None = None      # product length for the jitter bound; None: 4 when the scenario jitters; 0: none
     jsr_sdp: str = "auto"              # the SDP upper bound: "auto" (when the lower bound is < 1), "always", "off"
     jsr_sdp_max_states: int = 32       # largest reduced block the SDP is run on
     gain_scale: float | None = None    # adaptation gain x factor (alpha of paper-gain, gamma of the default)
@@ -532,8 +554,8 @@ class StabilityPlan:
         for c in self.controllers:
             if c not in CONTROLLER_VARIANTS:
                 raise SpecError("controller", f"unknown controller {c!r} (valid: {', '.join(CONTROLLER_VARIANTS)})")
-        if self.jsr_length is not None and not (1 <= int(self.jsr_length) <= 8):
-            raise SpecError("jsr_length", f"must be in 1..8, got {self.jsr_length}")
+        if self.jsr_length is not None and not (0 <= int(self.jsr_length) <= 8):
+            raise SpecError("jsr_length", f"must be in 0..8 (0: no jitter bounds), got {self.jsr_length}")
         if self.jsr_sdp not in ("auto", "always", "off"):
             raise SpecError("jsr_sdp", f"must be auto, always or off, got {self.jsr_sdp!r}")
         if not 1 <= int(self.jsr_sdp_max_states) <= 200:
@@ -633,9 +655,29 @@ class StabilityStudy(Record):
         raise KeyError((controller, h, d))
 
 
+def _analyse_group(args: tuple) -> tuple[list[dict[str, Any]], float]:
+    """One (controller, h): build its LoopJacobian and analyse every d of the plan (a pool task)."""
+    base, plan, ctrl, h, jsr_length = args
+    full = apply_controller_variant(grid_scenario(base, plan, h, max(plan.delay_steps)), ctrl)
+    sc = analysis_design(grid_scenario(base, plan, h, max(plan.delay_steps)), ctrl)
+    lj = LoopJacobian.build(sc)
+    lj.root_sign = full.controller.root_sign if has_root(full.controller) else "none"
+    labels = state_labels(lj.layout)
+    cells = []
+    for d in plan.delay_steps:
+        cell = analyse_cell(lj, int(d), ctrl, labels, certify=plan.certify, jsr_length=jsr_length,
+                            jsr_sdp=plan.jsr_sdp, jsr_sdp_max_states=plan.jsr_sdp_max_states)
+        cell.pop("_fp", None)
+        cells.append(cell)
+    return cells, lj.build_time_s
+
+
 def run_stability(base: Scenario, plan: StabilityPlan, *,
-                  progress: Callable[[int, int], None] | None = None) -> StabilityStudy:
-    """Every cell of ``plan``: one LoopJacobian per (controller, h), every d as data."""
+                  progress: Callable[[int, int], None] | None = None, jobs: int = 1) -> StabilityStudy:
+    """Every cell of ``plan``: one LoopJacobian per (controller, h), every d as data.
+
+    ``jobs`` > 1: the (controller, h) groups run on that many worker processes (each builds its own
+    Functions; the cells come back in the plan's order, the same numbers as with jobs = 1)."""
     from workbench.studies.conditions import scenario_conditions
     t_start = time.perf_counter()
     cells: list[dict[str, Any]] = []
@@ -646,22 +688,23 @@ def run_stability(base: Scenario, plan: StabilityPlan, *,
     jsr_length = (4 if jitter else 0) if plan.jsr_length is None else int(plan.jsr_length)
     if progress:
         progress(0, total)
-    for ctrl in plan.controllers:
-        for h in plan.h:
-            full = apply_controller_variant(grid_scenario(base, plan, h, max(plan.delay_steps)), ctrl)
-            sc = analysis_design(grid_scenario(base, plan, h, max(plan.delay_steps)), ctrl)
-            lj = LoopJacobian.build(sc)
-            lj.root_sign = full.controller.root_sign if has_root(full.controller) else "none"
-            builds.append(lj.build_time_s)
-            labels = state_labels(lj.layout)
-            for d in plan.delay_steps:
-                cell = analyse_cell(lj, int(d), ctrl, labels, certify=plan.certify, jsr_length=jsr_length,
-                                    jsr_sdp=plan.jsr_sdp, jsr_sdp_max_states=plan.jsr_sdp_max_states)
-                cell.pop("_fp", None)
-                cells.append(cell)
-                done += 1
-                if progress:
-                    progress(done, total)
+    groups = [(base, plan, ctrl, h, jsr_length) for ctrl in plan.controllers for h in plan.h]
+    jobs = max(1, min(int(jobs), len(groups)))
+
+    def collect(results):
+        nonlocal done
+        for group_cells, build_s in results:
+            cells.extend(group_cells)
+            builds.append(build_s)
+            done += len(group_cells)
+            if progress:
+                progress(done, total)
+    if jobs == 1:
+        collect(map(_analyse_group, groups))
+    else:
+        from workbench.studies.sweep import ProcessBackend
+        with ProcessBackend(jobs) as backend:
+            collect(backend.pool.imap(_analyse_group, groups, chunksize=1))
     cond = scenario_conditions(base)
     times = [c["wall_time_s"] for c in cells]
     return StabilityStudy(
