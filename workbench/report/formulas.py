@@ -9,6 +9,7 @@ so rendering never fails.
 
 from __future__ import annotations
 
+import functools
 import io
 import re
 
@@ -43,7 +44,43 @@ def mathtext_source(latex: str) -> str:
     return f"${s}$"
 
 
+_PAD_PT = 0.03 * 72        # the margin bbox_inches="tight", pad_inches=0.03 leaves
+
+
+def _render_svg_once(text: str, fontsize: float, dpi: int) -> bytes:
+    """SVG of the mathtext ``text`` with the formula parsed once.
+
+    mathtext's parse (pyparsing) is nearly all the cost of a picture and is cached per parser,
+    and every renderer brings its own parser: ``savefig(bbox_inches="tight")`` draws twice with
+    two renderers and parses each line two or three times.  Here one shared parser measures the
+    formula and the one renderer that draws it uses the same parser (its layout and its glyph
+    paths both hit the parse cached by the measurement), so each line is parsed once."""
+    from matplotlib.backends.backend_svg import RendererSVG
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import text_to_path
+
+    prop = FontProperties(size=fontsize)
+    w, h, descent = text_to_path.get_text_width_height_descent(text, prop, ismath=True)
+    W, H = w + 2 * _PAD_PT, h + 2 * _PAD_PT
+    fig = Figure(figsize=(W / 72.0, H / 72.0), dpi=72)
+    fig.patch.set_visible(False)                        # transparent, as transparent=True
+    fig.text(_PAD_PT / W, (_PAD_PT + descent) / H, text, fontproperties=prop)
+    buf = io.StringIO()
+    renderer = RendererSVG(W, H, buf, image_dpi=dpi)
+    renderer._text2path = text_to_path                  # the parser that measured it
+    fig.draw(renderer)
+    renderer.finalize()
+    return buf.getvalue().encode("utf-8")
+
+
 def _render(text: str, fmt: str, fontsize: float, dpi: int, math: bool) -> bytes:
+    if math and fmt == "svg":
+        try:
+            return _render_svg_once(text, fontsize, dpi)
+        except (ValueError, RuntimeError):
+            raise
+        except Exception:       # a matplotlib without these internals: the general path below
+            pass
     fig = Figure(figsize=(0.01, 0.01))
     FigureCanvasAgg(fig)
     fig.text(0, 0, text, fontsize=fontsize, family="monospace" if not math else None)
@@ -52,9 +89,11 @@ def _render(text: str, fmt: str, fontsize: float, dpi: int, math: bool) -> bytes
     return buf.getvalue()
 
 
+@functools.lru_cache(maxsize=512)
 def render_formula(latex: str, fmt: str = "svg", *, fontsize: float = 12.0, dpi: int = 150) -> tuple[bytes, bool]:
     """(image bytes, True) of ``latex`` rendered as mathematics, or (image of the source text, False)
-    when mathtext cannot parse it.  ``fmt`` is "svg" or "png"."""
+    when mathtext cannot parse it.  ``fmt`` is "svg" or "png".  Remembered per process: the errata
+    repeat lines (a printed and a corrected form share most of their terms)."""
     src = mathtext_source(latex)
     try:
         return _render(src, fmt, fontsize, dpi, True), True
