@@ -64,8 +64,8 @@ def default_report(tmp_path_factory):
 def site(tmp_path_factory, default_report):
     """The documentation site, built once per session with ``sphinx -W`` into a temporary folder.
 
-    myst-nb executes the notebooks during this build; tests/test_notebooks.py checks the executed
-    copies, so each notebook runs once for both.  The gallery and the errata page are drawn from
+    myst-nb executes the notebooks during this build (two at a time: ``-j 2``);
+    tests/test_notebooks.py checks the executed copies, so each notebook runs once for both.  The gallery and the errata page are drawn from
     the session's default report."""
     pytest.importorskip("sphinx")
     pytest.importorskip("myst_nb")
@@ -74,7 +74,7 @@ def site(tmp_path_factory, default_report):
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}  # notebooks draw inline
     env.update(UUVWB_DOCS_NB_CACHE=str(out / "nbcache"), PYTHONPATH=str(root),
                UUVWB_DOCS_REPORT=str(default_report[0]), UUVWB_DOCS_VERIFICATION=str(default_report[0] / "data"))
-    proc = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q",
+    proc = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q", "-j", "2",
                            str(root / "docs"), str(out / "html")],
                           capture_output=True, text=True, env=env, timeout=1800)
     warnings = [ln for ln in proc.stderr.splitlines()
