@@ -81,6 +81,20 @@ class NumpyClosedLoop:
         self.Kv_bar = self.Mlinv @ self.Kv
         self.MlMlT = self.Ml @ self.Ml.T
         self.U0 = k.U0
+        # W: block weight w_b times the velocity scales of the entry (nu_j: 1/s_j^2; nu_i nu_j and
+        # |nu_i| nu_j: 1/(s_i s_j)^2; restoring: 1)
+        wb, sv = np.asarray(c.gain_weights, dtype=float), np.asarray(c.velocity_scale, dtype=float)
+        self.W = np.empty(90)
+        for b in range(15):
+            for j in range(6):
+                if b < 6 or 7 <= b < 13:
+                    i = b if b < 6 else b - 7
+                    sc_ = 1.0 / (sv[i] * sv[j]) ** 2
+                elif b == 6:
+                    sc_ = 1.0 / sv[j] ** 2
+                else:
+                    sc_ = 1.0
+                self.W[6 * b + j] = wb[b] * sc_
         # tau_2 = M_lower x: the vertex law x = -kappa b/(2a) (root sign "none": kappa = 1, the
         # fallback (60) at every sample), or the root (40) x = -b/(2a) + sigma sqrt(disc/6)/(2a)
         self.vertex = c.tau2_law == "vertex" or c.root_sign == "none"
@@ -222,7 +236,8 @@ class NumpyClosedLoop:
         if not active:
             return U
         gamma = min(c.gamma_max, c.gamma_c / (d + 1) ** 2)
-        Un = U - gamma / (2 * self.h ** 2 * (1 + Phi @ Phi)) * (self.MlMlT @ G)
+        W = self.W   # the weighting of the normalised gain, entry by entry
+        Un = U - gamma / (2 * self.h ** 2 * (1 + Phi @ (W * Phi))) * (self.MlMlT @ (G * W[None, :]))
         if c.leakage > 0:
             Un = Un - c.leakage * (Un - self.U0)
         if c.projection_radius > 0:

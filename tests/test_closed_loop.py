@@ -34,14 +34,16 @@ def test_default_adaptive_tracks_and_beats_fixed_zero(summaries):
 
 
 def test_default_smooth_commands_acceptance(summaries):
-    """The default tau_2 (vertex law, docs/controller.md "Smooth commands") against the chapter's
-    root (40) on the case study, same noise and delay: the translational total variation of the
-    commanded tau drops at least 3x, adaptation still buys at least 5x in the manoeuvre over
-    fixed U = 0, and the accuracy limits hold (rms over the last 20 s <= 1.7 mm, manoeuvre
-    maximum <= 34 mm; the root law measured 1.5 mm and 31 mm)."""
+    """The default (vertex law and weighted gain, docs/controller.md "Smooth commands") against
+    the earlier default, the chapter's root (40) with the unweighted gain, on the case study, same
+    noise and delay: the translational total variation of the commanded tau drops at least 3x,
+    adaptation still buys at least 5x in the manoeuvre over fixed U = 0, and the accuracy limits
+    hold (rms over the last 20 s <= 1.7 mm, manoeuvre maximum <= 34 mm; the earlier default
+    measured 1.5 mm and 31 mm)."""
     from workbench.spec.scenario import load_scenario
     sc = load_scenario("paper-case-study")
-    root = simulate(sc, "root-law").metrics()
+    earlier = sc.controller.replace(tau2_law="root", gain_weights=1.0, velocity_scale=1.0, gamma_c=1.6)
+    root = simulate(sc.replace(controller=earlier)).metrics()
     m, z = summaries["default"], summaries["fixed-zero"]
     assert m["tau_total_variation_translational"] <= root["tau_total_variation_translational"] / 3
     assert m["max_pos_err_maneuver_m"] * 5 <= z["max_pos_err_maneuver_m"]
@@ -49,24 +51,24 @@ def test_default_smooth_commands_acceptance(summaries):
     assert m["fallback_fraction"] == 0.0          # no switch in the vertex law
 
 
-@pytest.mark.xfail(strict=True, reason="open: between sample arrivals the adaptive model's error "
-                   "(unlearned drag) accumulates in the predictor, and each arrival corrects it; "
-                   "measured ratio ~2.0 (docs/controller.md, 'Smooth commands')")
 def test_default_chatter_within_1_5x_of_fixed_ustar(summaries):
     """The target: translational total variation of the default at most 1.5x that of fixed U = U*
-    (the same law and run, no adaptation)."""
-    m, u = summaries["default"], summaries["fixed-ustar"]
+    (the same law and run, no adaptation), with the accuracy and the adaptation's gain kept
+    (docs/controller.md, "Smooth commands": the weighted gain learns the drag as drag)."""
+    m, u, z = summaries["default"], summaries["fixed-ustar"], summaries["fixed-zero"]
     assert m["tau_total_variation_translational"] <= 1.5 * u["tau_total_variation_translational"]
+    assert m["max_pos_err_maneuver_m"] * 5 <= z["max_pos_err_maneuver_m"]
+    assert m["rms_pos_err_last20_m"] <= 0.0017 and m["max_pos_err_maneuver_m"] <= 0.034
 
 
 def test_literal_reading_is_pinned(summaries):
-    """The printed algorithm (eq. (29) with base nu_n, eqs. (38)-(39)) does not track: it loses
-    diverges within the first seconds (measured: 4.2 s, forces of 6e6 N).  A change of this
-    behaviour must be noticed."""
+    """The printed algorithm (eq. (29) with base nu_n, eqs. (38)-(39)) does not track: it
+    diverges within the first seconds (measured: 0.7 s with the default weighted gain, 4.2 s with
+    the unweighted one; forces beyond 1e4 N).  A change of this behaviour must be noticed."""
     m = summaries["literal"]
     assert not m["stable"]
     assert m["fault"] == "diverged"
-    assert 3.0 <= m["diverged_at_s"] <= 6.0
+    assert 0.0 < m["diverged_at_s"] <= 6.0
     assert m["max_abs_force_N"] > 1e4
 
 
@@ -80,10 +82,11 @@ def test_summary_keys(summaries):
     # "stable" only means "did not diverge": the class tells a bounded but useless run apart
     assert summaries["default"]["class"] == "stable"
     assert summaries["literal"]["class"] == "unstable"
-    # without the predictor the default (vertex) law stays bounded but far off the path (rms ~90 mm
-    # against ~1.4 mm; the chapter's root law (40) diverges there)
+    # without the predictor the default (vertex) law stays bounded but far off the path (rms ~19 mm
+    # against ~1.1 mm; ~90 mm against ~1.4 mm with the unweighted gain; the chapter's root law (40)
+    # diverges there)
     npred = summaries["no-predictor"]["rms_pos_err_last20_m"]
-    assert npred is None or npred >= 20 * summaries["default"]["rms_pos_err_last20_m"]
+    assert npred is None or npred >= 10 * summaries["default"]["rms_pos_err_last20_m"]
 
 
 def test_rigid_body_bound_default_is_stable():

@@ -236,6 +236,23 @@ def gamma_of_delay(design: ControllerDesign, d):
     return ca.fmin(design.gamma_max, design.gamma_c / (d + 1) ** 2)
 
 
+def regressor_weights(design: ControllerDesign) -> np.ndarray | None:
+    """The diagonal of the weighting W (90) of the normalised gain, None for W = I.
+
+    The regressor Phi of eq. (13) with the velocities measured in units of the scales s_j
+    (``velocity_scale``), each block times its weight w_i (``gain_weights``): entry j of
+    phi_7 = nu gets w_7 / s_j^2, entry j of phi_i = nu_i nu and of phi_{7+i} = |nu_i| nu gets
+    w / (s_i s_j)^2, the restoring blocks phi_14, phi_15 get w_14, w_15 (docs/controller.md,
+    "The gain")."""
+    wb = np.asarray(design.gain_weights, dtype=float)
+    s = np.asarray(design.velocity_scale, dtype=float)
+    if np.all(wb == 1) and np.all(s == 1):
+        return None
+    quad = [1.0 / (s[i] * s) ** 2 for i in range(6)]
+    per = quad + [1.0 / s ** 2] + quad + [np.ones(6), np.ones(6)]
+    return np.concatenate([wb[i] * per[i] for i in range(N_REG)])
+
+
 def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, d, *, G=None, g=None):
     """U_{n+1} of eq. (50) for a full gradient G (6 x 90) or a rank-one one G = g Phi^T.
 
@@ -249,8 +266,13 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
     MMt = ca.DM(k.M_lower @ k.M_lower.T)
     keep = 1.0 - design.leakage
     if design.gain == "normalized":
-        scale = keep * gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, Phi)))
-        dU = -(ca.mtimes(scale * ca.mtimes(MMt, g), Phi.T) if G is None else scale * ca.mtimes(MMt, G))
+        w = regressor_weights(design)
+        WPhi = Phi if w is None else Phi * ca.DM(w)
+        scale = keep * gamma_of_delay(design, d) / (2 * h**2 * (1 + ca.dot(Phi, WPhi)))
+        if G is None:
+            dU = -ca.mtimes(scale * ca.mtimes(MMt, g), WPhi.T)
+        else:
+            dU = -scale * ca.mtimes(MMt, G if w is None else G * ca.repmat(ca.DM(w).T, 6, 1))
     else:
         alpha = keep * np.repeat(np.asarray(design.alpha), 6)  # alpha_i on the 6 columns of U_i
         dU = -(ca.mtimes(g, (Phi * ca.DM(alpha)).T) if G is None else G * ca.repmat(ca.DM(alpha).T, 6, 1))
@@ -272,8 +294,9 @@ def _gain_update_expr(design: ControllerDesign, k: ControllerConstants, U, Phi, 
 def gain_update_function(design: ControllerDesign, k: ControllerConstants, *, rank_one: bool = False) -> ca.Function:
     """eq. (50): U_{n+1} = U_n - Gamma G (G the gradient matrix of eq. (45) or a stand-in).
 
-    gain = "normalized": Gamma_{i,n} = gamma(d) M_lower M_lower^T / (2 h^2 (1 + |Phi|^2)), the
-      mass-scaled, normalised, delay-aware gain of docs/controller.md;
+    gain = "normalized": Gamma_n = gamma(d) M_lower M_lower^T W / (2 h^2 (1 + Phi^T W Phi)), the
+      mass-scaled, weighted, normalised, delay-aware gain of docs/controller.md (W of
+      ``regressor_weights``; W = I is the unweighted gain);
     gain = "paper": Gamma_i = alpha_i I (eq. (43)).
     Then leakage U <- U - leakage (U - U_0) and projection of each U_i onto the Frobenius ball of
     radius projection_radius around U_0,i (Section 7.2).

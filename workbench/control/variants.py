@@ -32,6 +32,8 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("no-predictor", "the delayed sample used as if it were current", {"predictor": False}),
     Variant("root-law", "tau_2 by the chapter's root (40) with the fallback (60) (the earlier default law)",
             {"tau2_law": "root"}, case_study=False),
+    Variant("unweighted-gain", "the normalised gain without the regressor weighting (W = I, gamma_c = 1.6: the "
+            "earlier default gain)", {"gain_weights": 1.0, "velocity_scale": 1.0, "gamma_c": 1.6}, case_study=False),
     Variant("paper-gain", "the chapter's scalar gain Gamma_i = alpha I of eq. (43), no leakage or projection",
             {"gain": "paper", "leakage": 0.0, "projection_radius": 0.0}, case_study=False),
 )}

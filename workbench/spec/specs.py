@@ -24,6 +24,11 @@ ADAPTATIONS = ("measured", "residual", "ideal", "off")
 GAINS = ("normalized", "paper")
 ROOT_SIGNS = ("plus", "minus", "oppose-residual", "none")
 TAU2_LAWS = ("vertex", "root")
+# the weighting of the normalised gain (docs/controller.md, "The gain"): block weights w_i in the
+# order of the regressor blocks phi_1..6 = nu_i nu, phi_7 = nu, phi_8..13 = |nu_i| nu, phi_14, phi_15
+# (restoring), and the velocity scales s_j of the 6 DOF [m/s, rad/s] the velocities are measured in
+DEFAULT_GAIN_WEIGHTS = (0.1,) * 6 + (1.0,) + (0.1,) * 6 + (0.1, 0.1)
+DEFAULT_VELOCITY_SCALE = (0.07, 0.07, 0.07, 1.0, 1.0, 1.0)
 DELAY_PATTERNS = ("none", "uniform", "periodic", "list")
 INTEGRATORS = ("rk4", "rk4-euler-angles", "euler")
 REFERENCE_KINDS = ("paper-descent", "hold")
@@ -79,6 +84,15 @@ class ControllerDesign(_Spec):
     alpha:        paper gain alpha_i (scalar or 15 values, 0..1e6), used when gain = "paper"
     gamma_max, gamma_c: gamma(d) = min(gamma_max, gamma_c/(d+1)^2) for gain = "normalized"
                   (0 <= gamma_max <= 2, 0 <= gamma_c <= 1e6)
+    gain_weights, velocity_scale: the weighting W of the normalised gain (docs/controller.md, "The gain"):
+                  Gamma = gamma(d) M_lower M_lower^T W / (2 h^2 (1 + Phi^T W Phi)), W diagonal with
+                  w_i / s_j^2 on entry j of phi_7 = nu, w_i / (s_i s_j)^2 on entry j of nu_i nu and
+                  |nu_i| nu, w_i on the restoring blocks: the regressor measured with the velocities
+                  in units of s, so that the drag is learned as drag, not as a constant offset.
+                  gain_weights: w_i, a number or 15 values, 0 < w_i <= 1e6 (default 0.1, 1 for
+                  phi_7); velocity_scale: s_j, a number or 6 values, 1e-3 <= s_j <= 1e3 (default
+                  0.07 m/s in surge, sway, heave, 1 rad/s in roll, pitch, yaw).  Both 1: W = I,
+                  the unweighted gain (the earlier default, variant "unweighted-gain")
     projection_radius: Frobenius radius of the ball around the initial U_i (0 = off, at most 1e9), Section 7.2
     leakage:      sigma-modification U <- U - leakage*(U - U_0) per step (0 = off); default 1e-3
                   bounds the parameter drift under noise (|U| 222 -> 29 after 1 h at
@@ -117,7 +131,9 @@ class ControllerDesign(_Spec):
     gain: str = "normalized"
     alpha: Any = 1e-3
     gamma_max: float = 0.5
-    gamma_c: float = 1.6
+    gamma_c: float = 0.7
+    gain_weights: Any = DEFAULT_GAIN_WEIGHTS
+    velocity_scale: Any = DEFAULT_VELOCITY_SCALE
     projection_radius: float = 0.0
     leakage: float = 1e-3
     tau2_law: str = "vertex"
@@ -152,6 +168,12 @@ class ControllerDesign(_Spec):
         _set(self, "alpha", a)
         _set(self, "gamma_max", check_number(f"{s}.gamma_max", self.gamma_max, min=0.0, max=2.0))
         _set(self, "gamma_c", check_number(f"{s}.gamma_c", self.gamma_c, min=0.0, max=1e6))
+        _set(self, "gain_weights", check_vector(f"{s}.gain_weights", self.gain_weights, 15, scalar_ok=True,
+                                                max_abs=1e6))
+        if np.any(self.gain_weights <= 0):
+            raise SpecError(f"{s}.gain_weights", "entries must be > 0 (a block of weight 0 would never adapt)")
+        _set(self, "velocity_scale", check_vector(f"{s}.velocity_scale", self.velocity_scale, 6, scalar_ok=True,
+                                                  min=1e-3, max=1e3))
         _set(self, "projection_radius", check_number(f"{s}.projection_radius", self.projection_radius,
                                                      min=0.0, max=1e9))
         _set(self, "leakage", check_number(f"{s}.leakage", self.leakage, min=0.0, max=1.0))

@@ -66,7 +66,6 @@ def jitter_text(j) -> str:
 def run(args) -> int:
     base = load_scenario(args.scenario)
     if args.out:
-        from pathlib import Path
         from workbench.base.outputs import check_out_path
         check_out_path(Path(args.out))   # a folder (new or existing), not a file or below one
     plan = StabilityPlan(h=tuple(parse_list("--h", args.h, min=1e-6, max=2.0)),
