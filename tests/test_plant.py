@@ -15,11 +15,13 @@ from workbench.sim.simulate import simulate
 def case_input():
     """The 60 s case-study input sequence (tau held over each period) and the reference states.
 
-    The inputs are those of the chapter's root law (40), whose sharper commands excite the fast
-    roll/pitch modes more than the default vertex law does: the figures below were measured on it."""
+    The inputs are those of the chapter's root law (40) with the unweighted normalised gain (the
+    earlier default), whose sharper commands excite the fast roll/pitch modes more than the default
+    does: the figures below were measured on it."""
     from workbench.spec.scenario import load_scenario
     sc = load_scenario("paper-case-study")
-    res = simulate(sc, "root-law")
+    earlier = sc.controller.replace(tau2_law="root", gain_weights=1.0, velocity_scale=1.0, gamma_c=1.6)
+    res = simulate(sc.replace(controller=earlier))
     assert res.stable
     P, h = sc.vehicle_params, sc.controller.h
     f = state_derivative_function(P)

@@ -133,10 +133,12 @@ def test_cli_tiny_grid(base, tmp_path, capsys):
 def test_item6_case_study_default_gain_learns_paper_gain_barely(base):
     """paper-case-study: the default gain's max error during the manoeuvre is at most 1/5 of fixed
     U = 0's; the paper's Gamma = alpha I is within 1 % of U = 0 (it barely learns).  The pinned
-    numbers were measured with the chapter's tau_2 (root (40) with the fallback (60)), so that
-    law is pinned through its option; the default (vertex) law keeps the 1/5."""
+    numbers were measured with the chapter's tau_2 (root (40) with the fallback (60)) and the
+    unweighted normalised gain (gamma_c = 1.6), so that design is pinned through its options; the
+    default (vertex law, weighted gain) keeps the 1/5."""
     from workbench.sim.simulate import simulate
-    root = base.replace(controller=base.controller.replace(tau2_law="root"))
+    root = base.replace(controller=base.controller.replace(tau2_law="root", gain_weights=1.0, velocity_scale=1.0,
+                                                           gamma_c=1.6))
     fz = simulate(root, "fixed-zero", engine="vm").metrics()["max_pos_err_maneuver_m"]
     dflt = simulate(root, "default", engine="vm").metrics()["max_pos_err_maneuver_m"]
     paper = simulate(root, "paper-gain", engine="vm").metrics()["max_pos_err_maneuver_m"]

@@ -28,7 +28,7 @@ TAU2_LAWS = ("vertex", "root")
 # order of the regressor blocks phi_1..6 = nu_i nu, phi_7 = nu, phi_8..13 = |nu_i| nu, phi_14, phi_15
 # (restoring), and the velocity scales s_j of the 6 DOF [m/s, rad/s] the velocities are measured in
 DEFAULT_GAIN_WEIGHTS = (0.1,) * 6 + (1.0,) + (0.1,) * 6 + (0.1, 0.1)
-DEFAULT_VELOCITY_SCALE = (0.07, 0.07, 0.07, 1.0, 1.0, 1.0)
+DEFAULT_VELOCITY_SCALE = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0)
 DELAY_PATTERNS = ("none", "uniform", "periodic", "list")
 INTEGRATORS = ("rk4", "rk4-euler-angles", "euler")
 REFERENCE_KINDS = ("paper-descent", "hold")
@@ -91,7 +91,7 @@ class ControllerDesign(_Spec):
                   in units of s, so that the drag is learned as drag, not as a constant offset.
                   gain_weights: w_i, a number or 15 values, 0 < w_i <= 1e6 (default 0.1, 1 for
                   phi_7); velocity_scale: s_j, a number or 6 values, 1e-3 <= s_j <= 1e3 (default
-                  0.07 m/s in surge, sway, heave, 1 rad/s in roll, pitch, yaw).  Both 1: W = I,
+                  0.1 m/s in surge, sway, heave, 1 rad/s in roll, pitch, yaw).  Both 1: W = I,
                   the unweighted gain (the earlier default, variant "unweighted-gain")
     projection_radius: Frobenius radius of the ball around the initial U_i (0 = off, at most 1e9), Section 7.2
     leakage:      sigma-modification U <- U - leakage*(U - U_0) per step (0 = off); default 1e-3
@@ -131,7 +131,7 @@ class ControllerDesign(_Spec):
     gain: str = "normalized"
     alpha: Any = 1e-3
     gamma_max: float = 0.5
-    gamma_c: float = 0.7
+    gamma_c: float = 1.0
     gain_weights: Any = DEFAULT_GAIN_WEIGHTS
     velocity_scale: Any = DEFAULT_VELOCITY_SCALE
     projection_radius: float = 0.0
