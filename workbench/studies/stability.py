@@ -1166,7 +1166,9 @@ def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[
     status, used = "not solved", None
     for solver in solvers:
         try:
-            prob.solve(solver=solver)
+            with warnings.catch_warnings():      # "may be inaccurate": the rate is verified from P below
+                warnings.simplefilter("ignore")
+                prob.solve(solver=solver)
         except Exception as exc:   # noqa: BLE001 - a failing solver falls back to the next one
             status, used = f"solver error: {type(exc).__name__}", solver
             continue
