@@ -162,3 +162,11 @@ def test_jitter_table_verdicts():
     rows = jitter_table(cells)
     assert [r[6] for r in rows] == ["certified", "unstable pattern", "undecided"]
     assert all(len(r) == len(JITTER_TABLE_HEADER) for r in rows)
+
+
+def test_the_bisection_stops_at_its_time_budget_and_keeps_a_valid_bound():
+    import time
+    from workbench.studies.stability import graph_lyapunov_bound
+    c = 0.9 / PHI
+    r = graph_lyapunov_bound({"a": c * SHEAR, "b": c * SHEAR.T}, ARBITRARY, c * PHI, deadline=time.perf_counter())
+    assert r["solves"] == 1 and r["stopped_by_time"] and r["upper"] >= c * PHI - 1e-9

@@ -447,7 +447,7 @@ def spectrum(A: np.ndarray, core: np.ndarray, decoupled: np.ndarray, labels: lis
 
 def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None = None, *,
                  certify: bool = False, jsr_length: int = 0, jsr_sdp: str = "auto",
-                 jsr_sdp_max_states: int = 32) -> dict[str, Any]:
+                 jsr_sdp_max_states: int = 32, jsr_sdp_time_s: float = 60.0) -> dict[str, Any]:
     """One (h, d) cell: fixed point, spectral radius of the linearisation (U as states and U
     frozen when the controller adapts), dominant mode, fixed-point offset."""
     t0 = time.perf_counter()
@@ -484,7 +484,8 @@ def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None 
     amp = min(int(sc.delay.amplitude), int(d)) if sc.delay.pattern != "none" else 0
     if jsr_length and amp > 0:
         mats, _ = switched_modes(lj, fp, int(d), amp)
-        cell["jsr"] = jsr_bounds(mats, int(d), amp, int(jsr_length), sdp=jsr_sdp, sdp_max_states=jsr_sdp_max_states)
+        cell["jsr"] = jsr_bounds(mats, int(d), amp, int(jsr_length), sdp=jsr_sdp, sdp_max_states=jsr_sdp_max_states,
+                                 sdp_time_s=jsr_sdp_time_s)
         cell["jsr"]["amplitude"] = amp
     else:
         cell["jsr"] = None
@@ -542,6 +543,7 @@ class StabilityPlan:
     jsr_length: int | None = None      # product length for the jitter bound; None: 4 when the scenario jitters; 0: none
     jsr_sdp: str = "auto"              # the SDP upper bound: "auto" (when the lower bound is < 1), "always", "off"
     jsr_sdp_max_states: int = 32       # largest reduced block the SDP is run on
+    jsr_sdp_time_s: float = 60.0       # the SDP bisection's time budget per cell
     gain_scale: float | None = None    # adaptation gain x factor (alpha of paper-gain, gamma of the default)
 
     def __post_init__(self) -> None:
@@ -560,6 +562,8 @@ class StabilityPlan:
             raise SpecError("jsr_sdp", f"must be auto, always or off, got {self.jsr_sdp!r}")
         if not 1 <= int(self.jsr_sdp_max_states) <= 200:
             raise SpecError("jsr_sdp_max_states", f"must be in 1..200, got {self.jsr_sdp_max_states}")
+        if not float(self.jsr_sdp_time_s) > 0:
+            raise SpecError("jsr_sdp_time_s", f"must be > 0, got {self.jsr_sdp_time_s}")
         if self.gain_scale is not None and not float(self.gain_scale) > 0:
             raise SpecError("gain_scale", f"must be > 0, got {self.gain_scale}")
 
@@ -567,6 +571,7 @@ class StabilityPlan:
         return {"h": [float(v) for v in self.h], "delay_steps": [int(d) for d in self.delay_steps],
                 "controllers": list(self.controllers), "certify": bool(self.certify), "jsr_length": self.jsr_length,
                 "jsr_sdp": self.jsr_sdp, "jsr_sdp_max_states": int(self.jsr_sdp_max_states),
+                "jsr_sdp_time_s": float(self.jsr_sdp_time_s),
                 "gain_scale": self.gain_scale}
 
 
@@ -666,7 +671,8 @@ def _analyse_group(args: tuple) -> tuple[list[dict[str, Any]], float]:
     cells = []
     for d in plan.delay_steps:
         cell = analyse_cell(lj, int(d), ctrl, labels, certify=plan.certify, jsr_length=jsr_length,
-                            jsr_sdp=plan.jsr_sdp, jsr_sdp_max_states=plan.jsr_sdp_max_states)
+                            jsr_sdp=plan.jsr_sdp, jsr_sdp_max_states=plan.jsr_sdp_max_states,
+                            jsr_sdp_time_s=plan.jsr_sdp_time_s)
         cell.pop("_fp", None)
         cells.append(cell)
     return cells, lj.build_time_s
@@ -1185,13 +1191,15 @@ def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[
 
 
 def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float = 1.0, rtol: float = 2e-3,
-                         max_solves: int = 8, enough: float | None = None) -> dict[str, Any]:
+                         max_solves: int = 8, enough: float | None = None,
+                         deadline: float | None = None) -> dict[str, Any]:
     """The smallest gamma (bisection) for which :func:`graph_lyapunov_sdp` finds P's: a sufficient
     upper bound on the JSR of the switched system on the graph.  Starts at ``start`` (1: the
     certificate question), goes up by x1.25 while infeasible, then bisects between the largest
     gamma found infeasible (at least ``lower``, the necessary bound) and the verified rate of the
-    best P, until they are within ``rtol``, after ``max_solves`` SDPs, or once the verified rate
-    is <= ``enough`` (a block that only has to stay below another block's bound)."""
+    best P, until they are within ``rtol``, after ``max_solves`` SDPs, once the verified rate is
+    <= ``enough`` (a block that only has to stay below another block's bound), or once a solve
+    ends after ``deadline`` (time.perf_counter(); the best bound so far is kept)."""
     t0 = time.perf_counter()
     lo, hi, tries = float(lower), None, []
     g = max(float(start), lo * (1 + rtol))
@@ -1202,6 +1210,8 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
             hi = r["gamma"] if hi is None else min(hi, r["gamma"])
         if r["gamma"] is None or r["gamma"] > g * (1 + 1e-9):
             lo = max(lo, g)
+        if deadline is not None and time.perf_counter() > deadline:
+            break
         if hi is None:
             g *= 1.25
             continue
@@ -1209,11 +1219,12 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
             break
         g = 0.5 * (lo + hi)
     return {"upper": hi, "bracket": [lo, hi], "solves": len(tries), "solver": tries[-1]["solver"] if tries else None,
-            "statuses": sorted({t["status"] for t in tries}), "time_s": time.perf_counter() - t0}
+            "statuses": sorted({t["status"] for t in tries}), "time_s": time.perf_counter() - t0,
+            "stopped_by_time": bool(deadline is not None and time.perf_counter() > deadline)}
 
 
 def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp: str = "auto",
-               sdp_max_states: int = 32, edges: list | None = None) -> dict[str, Any]:
+               sdp_max_states: int = 32, sdp_time_s: float = 60.0, edges: list | None = None) -> dict[str, Any]:
     """Bounds on the joint spectral radius of the delay-switched linearisation, on the exact
     reduction of :func:`jsr_reduction` (diagonal blocks; the JSR is the largest block's).
 
@@ -1230,7 +1241,8 @@ def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp:
 
     ``sdp``: "auto" runs the SDP when lower < 1 (with lower >= 1 no certificate can exist),
     "always" on every cell, "off" never; a cell with a block larger than ``sdp_max_states``
-    gets no upper bound.  ``edges``: the switching graph (default: the delay graph of d0 +-
+    gets no upper bound; the bisection stops once ``sdp_time_s`` is spent (the SDP in progress
+    ends first; the bound so far is kept, the bracket says how far it is from converged).  ``edges``: the switching graph (default: the delay graph of d0 +-
     amplitude; one node with every mode a self loop is arbitrary switching: one common P)."""
     t0 = time.perf_counter()
     edges = delay_graph_edges(d0, amplitude) if edges is None else list(edges)
@@ -1289,7 +1301,8 @@ def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp:
             # stay below the bound found so far
             first = not rows
             r = graph_lyapunov_bound(b["mats"], edges, b["lower"], start=1.0 if first else max(upper, b["lower"]),
-                                     max_solves=8 if first else 6, enough=None if first else upper)
+                                     max_solves=8 if first else 6, enough=None if first else upper,
+                                     deadline=t0 + sdp_time_s)
             rows.append({"size": b["size"], "states_before": b["states_before"], "lower": b["lower"],
                          "binding": first, **r})
             if r["upper"] is None:

@@ -37,6 +37,8 @@ def register(sub) -> None:
                         "the exact block reduction): auto = where the necessary lower bound is < 1 (default)")
     p.add_argument("--jsr-sdp-states", type=int, default=32, metavar="N",
                    help="largest reduced block the SDP is run on (default 32)")
+    p.add_argument("--jsr-sdp-time", type=float, default=60.0, metavar="S",
+                   help="time budget of the SDP bisection per cell [s] (default 60; the bound so far is kept)")
     p.add_argument("--no-certificate", action="store_true", help="skip the sector certificate of the tau_2 root")
     p.add_argument("--compare-sweep", default=None, metavar="DIR",
                    help="a sweep folder (uuvwb sweep --out DIR) on the same grid: score the prediction against its "
@@ -72,7 +74,8 @@ def run(args) -> int:
                          delay_steps=tuple(parse_list("--delay-steps", args.delay_steps, int, min=0, max=500)),
                          controllers=tuple(parse_list("--controller", args.controller, str)),
                          certify=not args.no_certificate, gain_scale=args.gain_scale,
-                         jsr_length=args.jsr_length, jsr_sdp=args.jsr_sdp, jsr_sdp_max_states=args.jsr_sdp_states)
+                         jsr_length=args.jsr_length, jsr_sdp=args.jsr_sdp, jsr_sdp_max_states=args.jsr_sdp_states,
+                         jsr_sdp_time_s=args.jsr_sdp_time)
     if args.out:
         from workbench.base.outputs import check_out_dir
         check_out_dir(args.out, "stability", force=args.force)     # before the work, not after
