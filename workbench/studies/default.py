@@ -25,7 +25,7 @@ influence          influence            :func:`workbench.studies.influence.influ
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from workbench.spec.specs import Scenario
 
@@ -104,24 +104,39 @@ def _run_default_studies(sc: Scenario, data: str | Path, *, full: bool = False,
         saved.append(name)
         step(name)
 
-    save(scenario_record(sc), "scenario")
-    save(scenario_model_card(sc), "model-card")
-    save(scenario_conditions(sc), "conditions")
-    cs = case_study(sc, CASE_STUDY_VARIANTS, progress=step)
-    save(cs, "case-study")
-    kw = dict(h_values=(0.05, 0.1, 0.2), delay_steps=(0, 2, 5), noise_std=(0.0, 1e-3, 1e-2))
-    if not full:
-        kw.update(delay_steps=(0, 3), noise_std=(0.0, 1e-2), duration_s=30.0)
-    save(bounds_record(sc, **kw), "bounds")
-    save(verification_study(points=48 if full else 16, codegen_points=8 if full else 3), "verification")
-    if "fixed-ustar" in cs.runs:
-        save(residual_record(cs.runs["fixed-ustar"], apply_controller_variant(sc, "fixed-ustar")), "residual")
-    plan = SweepPlan(controllers=tuple(CONTROLLER_VARIANTS), **FULL_MAP) if full else SweepPlan(**REPORT_MAP)
-    run = run_sweep(sc, plan, data / "sweep", engine="auto" if full else "vm",
-                    progress=lambda k, n: step(f"stability map {k}/{n}") if k == n else None)
-    summary = sweep_summary(sc, plan, run.records, run_info={"computed_now": run.computed, "skipped": run.skipped})
-    save(summary, "sweep")
-    save(stability_record(sc, plan, summary, full=full, step=step), "stability")
-    base = sc if full else sc.replace(duration_s=30.0)
-    save(influence_study(base, data / "influence", seeds=2 if full else 1), "influence")
+    from workbench.studies.sweep import ProcessBackend
+    # the verification study (symbolic derivations and checks, one process, the longest serial
+    # study) runs on a worker process beside the others and is saved when it is done
+    with ProcessBackend(1) as bg:
+        pending: list[Any] = [bg.pool.apply_async(verification_study, (), dict(points=48 if full else 16,
+                                                                               codegen_points=8 if full else 3))]
+
+        def collect(wait: bool = False) -> None:
+            if pending and (wait or pending[0].ready()):
+                save(pending.pop().get(), "verification")
+
+        save(scenario_record(sc), "scenario")
+        save(scenario_model_card(sc), "model-card")
+        save(scenario_conditions(sc), "conditions")
+        cs = case_study(sc, CASE_STUDY_VARIANTS, progress=step)
+        save(cs, "case-study")
+        kw = dict(h_values=(0.05, 0.1, 0.2), delay_steps=(0, 2, 5), noise_std=(0.0, 1e-3, 1e-2))
+        if not full:
+            kw.update(delay_steps=(0, 3), noise_std=(0.0, 1e-2), duration_s=30.0)
+        save(bounds_record(sc, **kw), "bounds")
+        collect()
+        if "fixed-ustar" in cs.runs:
+            save(residual_record(cs.runs["fixed-ustar"], apply_controller_variant(sc, "fixed-ustar")), "residual")
+        plan = SweepPlan(controllers=tuple(CONTROLLER_VARIANTS), **FULL_MAP) if full else SweepPlan(**REPORT_MAP)
+        run = run_sweep(sc, plan, data / "sweep", engine="auto" if full else "vm",
+                        progress=lambda k, n: step(f"stability map {k}/{n}") if k == n else None)
+        summary = sweep_summary(sc, plan, run.records,
+                                run_info={"computed_now": run.computed, "skipped": run.skipped})
+        save(summary, "sweep")
+        collect()
+        save(stability_record(sc, plan, summary, full=full, step=step), "stability")
+        collect()
+        base = sc if full else sc.replace(duration_s=30.0)
+        save(influence_study(base, data / "influence", seeds=2 if full else 1), "influence")
+        collect(wait=True)
     return saved
