@@ -13,7 +13,8 @@ def register(sub) -> None:
     p = sub.add_parser("report", help="write an HTML + Markdown report with figures and the data it was built from",
                        description="Without --from: runs the default studies (case study with every controller, "
                                    "design conditions, prediction bounds, verification of the printed equations, "
-                                   "residual set, a stability map and the influence ranking) into DIR/data/ and "
+                                   "residual set, a stability map with the linearised stability study's predicted "
+                                   "boundary over it, and the influence ranking) into DIR/data/ and "
                                    "renders DIR/index.html, DIR/report.md and DIR/figures/*.png from them.  With "
                                    "--from DIR [DIR ...]: renders only what is saved in those folders (a report's "
                                    "data/, a `uuvwb sweep --out` or `uuvwb influence --out` folder), computing "
