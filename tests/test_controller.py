@@ -223,3 +223,46 @@ def test_root_term_has_no_slope_at_zero_discriminant_the_vertex_law_is_linear(ve
     right = (at(vert, s0 + 1e-3)[0] - at(vert, s0)[0]) / 1e-3
     left = (at(vert, s0)[0] - at(vert, s0 - 1e-3)[0]) / 1e-3
     np.testing.assert_allclose(right, left, rtol=1e-6, atol=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), speed=st.floats(1e-3, 1.0), d=st.integers(0, 8))
+def test_weighted_gain_step_matches_numpy_and_is_bounded(seed, speed, d):
+    """The weighted normalised gain (docs/controller.md, "The gain") against a numpy transcription
+    entry by entry, and the bound it is designed for: one step moves the modelled force r = U Phi
+    by gamma(d) Phi^T W Phi / (1 + Phi^T W Phi) M_lower g' (never more than gamma(d) M_lower g'),
+    g' = -g/(2h) the velocity error of the rank-one gradient G = g Phi^T, whatever the weights."""
+    from workbench.control.controller import gain_update_function
+    from workbench.model.vehicle import regressor_expr
+    from workbench.spec.params import vehicle_preset
+    from workbench.spec.specs import ControllerDesign
+    rng = np.random.default_rng(seed)
+    veh = vehicle_preset("bluerov2_heavy")
+    design = ControllerDesign(leakage=0.0)
+    k = controller_constants(design, veh, 0, 8)
+    eta = np.r_[rng.normal(size=3), rng.uniform(-0.5, 0.5, size=3)]
+    nu = speed * rng.normal(size=6)
+    Phi = np.array(ca.Function("phi", [], [regressor_expr(ca.DM(eta), ca.DM(nu))])()["o0"]).ravel()
+    U, g = rng.normal(size=(6, 90)), rng.normal(size=6)
+    Un = np.array(gain_update_function(design, k, rank_one=True)(U, g, Phi, d))
+    # numpy: W entry by entry (block b, entry j)
+    s, wb = np.asarray(design.velocity_scale), np.asarray(design.gain_weights)
+    W = np.empty(90)
+    for b in range(15):
+        for j in range(6):
+            if b == 6:
+                W[6 * b + j] = wb[b] / s[j] ** 2
+            elif b < 13:
+                i = b if b < 6 else b - 7
+                W[6 * b + j] = wb[b] / (s[i] * s[j]) ** 2
+            else:
+                W[6 * b + j] = wb[b]
+    gamma = min(design.gamma_max, design.gamma_c / (d + 1) ** 2)
+    h, Ml = k.h, k.M_lower
+    q = Phi @ (W * Phi)
+    dU = -gamma / (2 * h ** 2 * (1 + q)) * np.outer(Ml @ Ml.T @ g, W * Phi)
+    np.testing.assert_allclose(Un - U, dU, rtol=1e-9, atol=1e-12 * np.abs(dU).max())
+    e = -(Ml.T @ g) / (2 * h)          # g = -2h M_lower^{-T} e
+    dr = (Un - U) @ Phi
+    np.testing.assert_allclose(dr, gamma * q / (1 + q) * Ml @ e / h, rtol=1e-8, atol=1e-12)
+    assert np.linalg.norm(dr) <= gamma * np.linalg.norm(Ml @ e) / h * (1 + 1e-12)
