@@ -397,7 +397,8 @@ def _explain_misses(ctrl: str, a: dict[str, Any], study, summary) -> list[str]:
         txt = (f"`{ctrl}`: {len(missed)} cell{'s' if len(missed) != 1 else ''} the linearisation calls stable "
                f"(ρ {_span(rhos, 3)}) {'are' if len(missed) != 1 else 'is'} not `stable` in the map "
                f"({len(poor)} bounded-poor, {len(diverged)} diverged). The linear test cannot see amplitude: at "
-               f"the hold point of these cells the loop rests {_span(offs, 3)} m from the reference, but the "
+               f"the hold point of {'these cells' if len(missed) != 1 else 'this cell'} the loop rests "
+               f"{_span(offs, 3)} m from the reference, but the "
                "manoeuvre " + (f"drives the position error to {_span(man)} m" if man else "moves the loop away from it")
                + (f" and leaves an rms error of {_span(rms)} m over the last 20 s (a `stable` cell needs ≤ "
                   f"{fmt(thr)} m)" if rms else "")
