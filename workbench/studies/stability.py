@@ -1153,11 +1153,15 @@ def graph_lyapunov_gamma(mats: dict, edges: list, P: dict) -> float:
     return float(np.sqrt(max(g2, 0.0)))
 
 
-def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[str, ...] = ("CLARABEL", "SCS")
-                       ) -> dict[str, Any]:
+SOLVER_TIME_LIMIT = {"CLARABEL": "time_limit", "SCS": "time_limit_secs"}
+
+
+def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[str, ...] = ("CLARABEL", "SCS"),
+                       time_limit: float | None = None) -> dict[str, Any]:
     """One feasibility SDP: P_a >= I for every node a of ``edges`` and A_m' P_b A_m <= gamma^2 P_a on
-    every edge (a, m, b) (cvxpy; Clarabel, SCS as a fallback).  Returns the solver's status, the
-    solver used, the verified rate of the P found (:func:`graph_lyapunov_gamma`) and the time."""
+    every edge (a, m, b) (cvxpy; Clarabel, SCS as a fallback), each solver stopped after
+    ``time_limit`` seconds.  Returns the solver's status, the solver used, the verified rate of
+    the P found (:func:`graph_lyapunov_gamma`; also from a stopped solve's iterate) and the time."""
     import cvxpy as cp
     t0 = time.perf_counter()
     nodes = sorted({a for a, _, _ in edges} | {b for _, _, b in edges}, key=repr)
@@ -1171,10 +1175,16 @@ def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[
     prob = cp.Problem(cp.Minimize(0), cons)
     status, used = "not solved", None
     for solver in solvers:
+        opts = {}
+        if time_limit is not None:
+            left = time_limit - (time.perf_counter() - t0)
+            if left <= 0:
+                break
+            opts[SOLVER_TIME_LIMIT[solver]] = float(left)
         try:
             with warnings.catch_warnings():      # "may be inaccurate": the rate is verified from P below
                 warnings.simplefilter("ignore")
-                prob.solve(solver=solver)
+                prob.solve(solver=solver, **opts)
         except Exception as exc:   # noqa: BLE001 - a failing solver falls back to the next one
             status, used = f"solver error: {type(exc).__name__}", solver
             continue
@@ -1182,7 +1192,7 @@ def graph_lyapunov_sdp(mats: dict, edges: list, gamma: float, *, solvers: tuple[
         if prob.status in ("optimal", "optimal_inaccurate", "infeasible", "infeasible_inaccurate"):
             break
     out = {"gamma_tried": float(gamma), "status": status, "solver": used, "gamma": None}
-    if status in ("optimal", "optimal_inaccurate") and all(P[a].value is not None for a in nodes):
+    if status not in ("infeasible", "infeasible_inaccurate") and all(P[a].value is not None for a in nodes):
         Pv = {a: 0.5 * (P[a].value + P[a].value.T) for a in nodes}
         if all(np.linalg.eigvalsh(Pv[a])[0] > 0 for a in nodes):
             out["gamma"] = graph_lyapunov_gamma(mats, edges, Pv)
@@ -1204,7 +1214,9 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
     lo, hi, tries = float(lower), None, []
     g = max(float(start), lo * (1 + rtol))
     while len(tries) < max_solves:
-        r = graph_lyapunov_sdp(mats, edges, g)
+        # a solve gets the time left, but at least 10 s (the first one of a block always runs)
+        limit = None if deadline is None else max(deadline - time.perf_counter(), 10.0)
+        r = graph_lyapunov_sdp(mats, edges, g, time_limit=limit)
         tries.append(r)
         if r["gamma"] is not None:          # any P > 0 bounds the JSR, even from an inaccurate solve
             hi = r["gamma"] if hi is None else min(hi, r["gamma"])
