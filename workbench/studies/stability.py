@@ -1207,12 +1207,12 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
     upper bound on the JSR of the switched system on the graph.  Starts at ``start`` (1: the
     certificate question), goes up by x1.25 while infeasible, then bisects between the largest
     gamma found infeasible (at least ``lower``, the necessary bound) and the verified rate of the
-    best P, until they are within ``rtol``, after ``max_solves`` SDPs, once the verified rate is
+    best P, until they are within ``rtol`` (1e-6 while they straddle 1), after ``max_solves`` SDPs, once the verified rate is
     <= ``enough`` (a block that only has to stay below another block's bound), or once a solve
     ends after ``deadline`` (time.perf_counter(); the best bound so far is kept)."""
     t0 = time.perf_counter()
     lo, hi, tries = float(lower), None, []
-    g = max(float(start), lo * (1 + rtol))
+    g = float(start) if start > lo else lo * (1 + rtol)
     while len(tries) < max_solves:
         # a solve gets the time left, but at least 10 s (the first one of a block always runs)
         limit = None if deadline is None else max(deadline - time.perf_counter(), 10.0)
@@ -1227,7 +1227,10 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
         if hi is None:
             g *= 1.25
             continue
-        if hi - lo <= rtol * hi or (enough is not None and hi <= enough):
+        # converged, or good enough for the caller; while the bracket straddles 1 (certificate
+        # undecided) the bisection goes on to 1e-6
+        undecided = lo < 1.0 <= hi
+        if (hi - lo <= rtol * hi and not undecided) or hi - lo <= 1e-6 * hi or (enough is not None and hi <= enough):
             break
         g = 0.5 * (lo + hi)
     return {"upper": hi, "bracket": [lo, hi], "solves": len(tries), "solver": tries[-1]["solver"] if tries else None,
