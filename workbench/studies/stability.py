@@ -115,9 +115,10 @@ class LoopJacobian:
         z_next (to round-off) at a fraction of the build time:
 
         * with adaptation, the 540 rows of U_next (structurally dense: the gradient reads almost
-          every state) are differentiated in U_ROW_CHUNKS blocks of rows, the rest in one: CasADi's
-          colouring of one 1.5k x 1.5k pattern with a dense 540-row block costs ~2x more than that
-          of the blocks (6 s against 3.4 s for the default law at h = 0.1 s, D_max = 17);
+          every state) are differentiated in U_ROW_CHUNKS blocks of rows, each by the column blocks
+          (before U, U, after U), the other rows in one piece: CasADi's colouring of one 1.5k x 1.5k
+          pattern with a dense 540-row block costs ~4x more than that of the blocks (6 s against
+          1.3-1.8 s for the default law at h = 0.1 s, D_max = 17; the same matrix to the last bit);
         * without adaptation, U is a frozen parameter (its rows are unit rows, the analysis leaves
           it out as pass-through): its columns are not differentiated and stay zero, which cuts
           the build ~10x and each evaluation ~9x (fixed U = 0: 7 s to 0.7 s, 0.48 s to 0.055 s)."""
@@ -138,7 +139,15 @@ class LoopJacobian:
         else:
             n = U_ROW_CHUNKS
             cuts = [0, ua] + [ua + (ub - ua) * k // n for k in range(1, n)] + [ub, lay.size]
-            J = ca.vertcat(*[ca.jacobian(zn[a:b], z) for a, b in zip(cuts[:-1], cuts[1:]) if b > a])
+            rows = []
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                if b <= a:
+                    continue
+                if ua <= a < ub:     # a block of U_next rows: by column blocks too
+                    rows.append(ca.horzcat(*[ca.jacobian(zn[a:b], v) for v in (z1, zU, z2)]))
+                else:
+                    rows.append(ca.jacobian(zn[a:b], z))
+            J = ca.vertcat(*rows)
         jac = ca.Function("closed_loop_jacobian", [z, u], [J], ["z", "u"], ["dz_next_dz"])
         return cls(loop=cl, jacobian=jac, build_time_s=time.perf_counter() - t0)
 
