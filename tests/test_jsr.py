@@ -170,3 +170,12 @@ def test_the_bisection_stops_at_its_time_budget_and_keeps_a_valid_bound():
     c = 0.9 / PHI
     r = graph_lyapunov_bound({"a": c * SHEAR, "b": c * SHEAR.T}, ARBITRARY, c * PHI, deadline=time.perf_counter())
     assert r["solves"] == 1 and r["stopped_by_time"] and r["upper"] >= c * PHI - 1e-9
+
+
+def test_cli_line_names_both_bounds_and_the_verdict():
+    from workbench.cli.commands.stability import jitter_text
+    line = jitter_text({"lower": 0.9117, "upper": 0.9124, "certified": True, "amplitude": 1, "sdp": {}})
+    assert "[0.9117 (necessary), 0.9124 (sufficient)] certified" in line
+    line = jitter_text({"lower": 1.0771, "upper": None, "certified": False, "amplitude": 1,
+                        "sdp": {"status": "not attempted: the necessary bound is >= 1"}})
+    assert "- (sufficient)] not certified (not attempted" in line and jitter_text(None) == ""
