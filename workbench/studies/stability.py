@@ -1323,10 +1323,12 @@ def jsr_bounds(mats: dict, d0: int, amplitude: int, max_length: int = 4, *, sdp:
         for b in sorted(big, key=lambda b: -b["lower"]):
             # the block with the largest lower bound is bisected from 1; the others only have to
             # stay below the bound found so far
+            # (with more blocks to come, the first one gets half the budget: the others need a solve)
             first = not rows
+            share = 0.5 if first and len(big) > 1 else 1.0
             r = graph_lyapunov_bound(b["mats"], edges, b["lower"], start=1.0 if first else max(upper, b["lower"]),
                                      max_solves=8 if first else 6, enough=None if first else upper,
-                                     deadline=t0 + sdp_time_s)
+                                     deadline=time.perf_counter() + share * (t0 + sdp_time_s - time.perf_counter()))
             rows.append({"size": b["size"], "states_before": b["states_before"], "lower": b["lower"],
                          "binding": first, **r})
             if r["upper"] is None:
