@@ -70,7 +70,7 @@ def test_default_map_grid_is_stated_in_text(report):
     assert "h ∈ {0.05, 0.1, 0.15, 0.2, 0.3} s (5 values)" in line
     assert "d ∈ {0, 1, 2, 4, 6, 8} samples (6 values" in line
     assert "2 seeds per cell" in line and "controllers: default, fixed-zero" in line
-    assert "120 runs of 30 s" in line
+    assert "120 runs of 50 s" in line
     # the analytic h_max in the text is the saved conditions' number, not a typed one
     from workbench.studies.conditions import ConditionsResult
     ha = ConditionsResult.load(out / "data").h_max

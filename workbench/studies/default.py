@@ -30,12 +30,15 @@ from typing import Any, Callable
 from workbench.spec.specs import Scenario
 
 # The report-sized stability map: 5 h x 6 d cells, 2 seeds, the default controller against the
-# non-adaptive U = 0 baseline (120 runs of 30 s).  It runs on the CasADi VM: measured on this
-# 2-core machine, 36 s CPU for the 120 runs, against 92 s for generated C from an empty cache (ten
-# libraries, one per controller and h, to compile).  ``full`` is the README's standard grid
+# non-adaptive U = 0 baseline (120 runs of 50 s).  50 s, not the scenario's 60 s, but past the end
+# of the manoeuvre (30 s) by 20 s, so that a cell's class (rms over the last 20 s) scores how the
+# loop settles after the move, which is what the linearised stability study predicts, and not the
+# tracking during it.  It runs on the CasADi VM: measured on this 2-core machine, 36 s CPU for
+# 120 runs of 30 s, against 92 s for generated C from an empty cache (ten libraries, one per
+# controller and h, to compile).  ``full`` is the README's standard grid
 # (generated C when a compiler works: there the compiles pay off).
 REPORT_MAP = dict(h=(0.05, 0.1, 0.15, 0.2, 0.3), delay_steps=(0, 1, 2, 4, 6, 8), seeds=2,
-                  controllers=("default", "fixed-zero"), duration_s=30.0)
+                  controllers=("default", "fixed-zero"), duration_s=50.0)
 FULL_MAP = dict(h=(0.02, 0.05, 0.1, 0.2), delay_steps=(0, 1, 2, 3, 5, 8), seeds=3,
                 m_lower=("M", 0.8, "M_RB"), noise_std=(0.0, 1e-2))
 
