@@ -1233,8 +1233,8 @@ def graph_lyapunov_bound(mats: dict, edges: list, lower: float, *, start: float 
             lo = max(lo, g)
         if deadline is not None and time.perf_counter() > deadline:
             break
-        if hi is None:
-            g *= 1.25
+        if hi is None:      # infeasible: next the certificate question (gamma = 1), then up by x1.25
+            g = 1.0 if g < 1.0 else g * 1.25
             continue
         # converged, or good enough for the caller; while the bracket straddles 1 (certificate
         # undecided) the bisection goes on to 1e-6
