@@ -128,10 +128,11 @@ def run(args) -> int:
               f"false alarms {a['false_alarms']} ({fa}), boundary d*(h) within {a['boundary_max_steps']} grid step(s)")
         for m in a["misses"]:
             ltv = m.get("ltv")
+            jsr = "" if m.get("jsr_lower") is None else f", jitter JSR >= {m['jsr_lower']:.4f}"
             why = "" if not ltv else (f"; along the run rho reaches {ltv['max_rho_manoeuvre'] or 0:.3f} in the manoeuvre, "
                                       f"{ltv['max_rho_after'] or 0:.3f} after it")
             print(f"    miss h={m['h']:g} d={m['d']}: simulated {m['simulated']}, predicted {m['predicted']} "
-                  f"(rho {m['spectral_radius']:.4f}, jitter JSR >= {m['jsr_lower'] if m['jsr_lower'] is None else round(m['jsr_lower'], 4)}){why}")
+                  f"(rho {m['spectral_radius']:.4f}{jsr}){why}")
     if args.out:
         print(f"wrote {args.out}/stability.json")
     return 0
