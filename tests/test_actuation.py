@@ -130,7 +130,9 @@ def test_thruster_closed_loop(tmp_path):
     weak = tmp_path / "weak.toml"
     weak.write_text(vehicle_to_toml(P).replace("max_forward = 51.5", "max_forward = 8.0")
                     .replace("max_reverse = 40.2", "max_reverse = 6.0"))
-    res = simulate(sc.replace(vehicle=str(weak), actuators={"model": "thrusters"}), engine="vm")
+    # on the gain the saturation figure was measured with (the unweighted one; the default's
+    # weighted gain commands less and saturates 7.5 % of the samples here)
+    res = simulate(sc.replace(vehicle=str(weak), actuators={"model": "thrusters"}), "unweighted-gain", engine="vm")
     m = res.metrics()
     assert m["saturation_fraction"] > 0.1
     assert np.all(res.f <= 8.0 + 1e-12) and np.all(res.f >= -6.0 - 1e-12)

@@ -96,7 +96,9 @@ def test_attitude_singularity_is_named(start_pitch, ref_pitch, move):
     sc = sc.replace(plant=sc.plant.replace(integrator="rk4-euler-angles"), duration_s=40.0,
                     eta0=np.array([1.1, 1.1, 1.1, 0.1, start_pitch, 0.1]),
                     reference=sc.reference.replace(start=[1, 1, 1, 0, ref_pitch, 0], delta=[0, 0, 0, 0, move, 0]))
-    res = simulate(sc, engine="vm")
+    # on the gain these cases were built with (the unweighted one): the default's weighted gain
+    # holds the vehicle just short of 90 deg in the first case, which then never meets the fault
+    res = simulate(sc, "unweighted-gain", engine="vm")
     m = res.metrics()
     assert m["fault"] == "attitude singularity"
     assert np.min(np.abs(np.cos(res.x[-100:, 4]))) < 0.05
