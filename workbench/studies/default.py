@@ -49,7 +49,7 @@ def stability_record(sc: Scenario, plan, summary, *, full: bool = False,
     map's cells (:meth:`workbench.studies.stability.StabilityStudy.with_agreement`).
 
     The report-sized study leaves out the jitter bounds (the map is scored on the constant-delay
-    verdict ``stable``; the JSR products cost ~10x the rest of a cell) and runs the (controller, h)
+    verdict ``stable``, and the SDP upper bound can take up to a minute a cell) and runs the (controller, h)
     groups on two processes; the sector certificate stays on (the default and fixed-U laws have
     no root term, so it costs nothing there).  ``full`` keeps the study's own defaults."""
     import os
@@ -76,11 +76,7 @@ def run_default_studies(sc: Scenario, data: str | Path, *, full: bool = False,
 
 
 def _one_blas_thread():
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:        # an optional speed-up only
-        import contextlib
-        return contextlib.nullcontext()
+    from threadpoolctl import threadpool_limits   # a core dependency
     return threadpool_limits(1, user_api="blas")
 
 
