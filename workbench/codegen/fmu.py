@@ -504,87 +504,46 @@ static int can_set(Inst *c, int kind) {{
     return c->state == ST_INSTANTIATED || c->state == ST_INIT || c->state == ST_STEP;
 }}
 
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        double *p = real_var(c, vr[i], &kind);
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2GetReal: unknown value reference"); return fmi2Error; }}
-        v[i] = *p;
-    }}
-    return fmi2OK;
+/* the FMI getters and setters, one per type: look each value reference up, then copy (a setter
+   refuses an output, and a fixed parameter after initialization) */
+#define FMU_GETTER(TYPE, CTYPE, LOOKUP) \
+fmi2Status fmi2Get##TYPE(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2##TYPE v[]) {{ \
+    Inst *c = (Inst *)comp; \
+    size_t i; \
+    int kind; \
+    if (!c) return fmi2Error; \
+    for (i = 0; i < n; ++i) {{ \
+        CTYPE *p = LOOKUP(c, vr[i], &kind); \
+        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2Get" #TYPE ": unknown value reference"); return fmi2Error; }} \
+        v[i] = *p; \
+    }} \
+    return fmi2OK; \
 }}
 
-fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        int *p = integer_var(c, vr[i], &kind);
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2GetInteger: unknown value reference"); return fmi2Error; }}
-        v[i] = *p;
-    }}
-    return fmi2OK;
+#define FMU_SETTER(TYPE, CTYPE, LOOKUP, VALUE) \
+fmi2Status fmi2Set##TYPE(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2##TYPE v[]) {{ \
+    Inst *c = (Inst *)comp; \
+    size_t i; \
+    int kind; \
+    if (!c) return fmi2Error; \
+    for (i = 0; i < n; ++i) {{ \
+        CTYPE *p = LOOKUP(c, vr[i], &kind); \
+        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2Set" #TYPE ": unknown value reference"); return fmi2Error; }} \
+        if (!can_set(c, kind)) {{ \
+            logmsg(c, fmi2Error, "error", "fmi2Set" #TYPE ": an output, or a fixed parameter after initialization"); \
+            return fmi2Error; \
+        }} \
+        *p = VALUE; \
+    }} \
+    return fmi2OK; \
 }}
 
-fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        int *p = boolean_var(c, vr[i], &kind);
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2GetBoolean: unknown value reference"); return fmi2Error; }}
-        v[i] = *p;
-    }}
-    return fmi2OK;
-}}
-
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        double *p = real_var(c, vr[i], &kind);
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2SetReal: unknown value reference"); return fmi2Error; }}
-        if (!can_set(c, kind)) {{
-            logmsg(c, fmi2Error, "error", "fmi2SetReal: an output, or a fixed parameter after initialization");
-            return fmi2Error;
-        }}
-        *p = v[i];
-    }}
-    return fmi2OK;
-}}
-
-fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        int *p = integer_var(c, vr[i], &kind);
-        if (!p || !can_set(c, kind)) {{ logmsg(c, fmi2Error, "error", "fmi2SetInteger: not a settable variable"); return fmi2Error; }}
-        *p = v[i];
-    }}
-    return fmi2OK;
-}}
-
-fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {{
-    Inst *c = (Inst *)comp;
-    size_t i;
-    int kind;
-    if (!c) return fmi2Error;
-    for (i = 0; i < n; ++i) {{
-        int *p = boolean_var(c, vr[i], &kind);
-        if (!p || !can_set(c, kind)) {{ logmsg(c, fmi2Error, "error", "fmi2SetBoolean: not a settable variable"); return fmi2Error; }}
-        *p = v[i] ? 1 : 0;
-    }}
-    return fmi2OK;
-}}
+FMU_GETTER(Real, double, real_var)
+FMU_GETTER(Integer, int, integer_var)
+FMU_GETTER(Boolean, int, boolean_var)
+FMU_SETTER(Real, double, real_var, v[i])
+FMU_SETTER(Integer, int, integer_var, v[i])
+FMU_SETTER(Boolean, int, boolean_var, v[i] ? 1 : 0)
 
 static void shift_in(double *H, const double *col, int rows) {{
     memmove(H + rows, H, sizeof(double) * (size_t)rows * (L_HIST - 1));
