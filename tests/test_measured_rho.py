@@ -177,3 +177,24 @@ def test_measured_agreement_counts_the_differences_and_the_other_side_of_one():
     assert m["median_abs_difference_U_frozen_end_of_run"] == pytest.approx(0.002)
     assert [(s["h"], s["d"]) for s in m["other_side_of_1"]] == [(0.1, 2)]
     assert measured_agreement([{"spectral_radius": 0.9, "measured_rho": None}]) is None
+
+
+def test_measured_rho_on_worker_processes_is_the_serial_one_cell_by_cell(tmp_path):
+    # two closed-loop Functions (two controllers) and two cells each: each Function's runs go to one
+    # worker process, and every cell must get the numbers of the serial loop, not its neighbour's
+    from workbench.cli.main import main
+    from workbench.studies.stability.measured import measure_records
+    from workbench.studies.sweep import load_case_records
+    sweep_dir = tmp_path / "sweep"
+    assert main(["sweep", "--scenario", "paper-hold", "--h", "0.3", "--delay-steps", "0,2", "--seeds", "1",
+                 "--controller", "fixed-zero,fixed-ustar", "--duration", "60", "--jobs", "1", "--engine", "vm",
+                 "--out", str(sweep_dir)]) == 0
+    records = list(load_case_records(sweep_dir / "cases").values())
+    serial = measure_records(records, samples=200, engine="vm")
+    parallel = measure_records(records, samples=200, engine="vm", jobs=2)
+    assert len(serial) == 4 and set(parallel) == set(serial)
+    rhos = {k: v["measured_rho"] for k, v in serial.items()}
+    assert len({round(r, 6) for r in rhos.values()}) == 4          # four different cells
+    for k, v in serial.items():
+        assert parallel[k]["measured_rho"] == v["measured_rho"] and parallel[k]["case_id"] == v["case_id"]
+        assert parallel[k]["conditions"] == v["conditions"] == 1

@@ -73,7 +73,7 @@ def stability_record(sc: Scenario, plan, summary, *, full: bool = False,
         from workbench.studies.stability.measured import measure_records
         cells = [(c["controller"], c["h"], c["d"]) for c in study.cells]
         study = study.with_measured(measure_records(
-            records, cells=cells, progress=lambda k, n: step(f"measured rho {k}/{n} cells") if k == n and n else None))
+            records, cells=cells, jobs=jobs, progress=lambda k, n: step(f"measured rho {k}/{n} cells") if k == n and n else None))
     return study.with_agreement(summary, "sweep")
 
 

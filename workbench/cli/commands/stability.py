@@ -165,6 +165,9 @@ def register(sub) -> None:
                         f"the second half scored; default {MEASURE_SAMPLES})")
     add_out_options(p, default_help=" for stability.json (and stability_map.png, stability_rho.png with "
                                     "--compare-sweep)")
+    p.add_argument("--jobs", type=int_arg(1, 1024), default=1, metavar="N",
+                   help="worker processes for the cells (each (controller, h) group on one) and for the measured "
+                        "rho of --compare-sweep (each closed-loop Function on one); the same numbers as with 1")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--vehicle", default=None,
                    help="override the scenario's vehicle: a preset name or a vehicle file (*.toml)")
@@ -198,7 +201,7 @@ def run_vehicle_samples(args, base, plan) -> int:
     with Progress(per * len(draws), "stability (drawn vehicles)") as bar:
         for j, draw in draws:
             study = run_stability(base.replace(plant=base.plant.replace(vehicle_draw=draw)), plan,
-                                  progress=lambda k, n, j=j: bar.update(j * per + k))
+                                  progress=lambda k, n, j=j: bar.update(j * per + k), jobs=args.jobs)
             for c in plain(study)["cells"]:
                 row = cells.setdefault((c["controller"], c["h"], c["d"]), {
                     "controller": c["controller"], "h": c["h"], "d": c["d"], "T_d": c.get("T_d"),
@@ -414,14 +417,14 @@ def run(args) -> int:
         sweep = SweepSummary.load(p)
     total = len(plan.h) * plan.n_delays * len(plan.controllers)
     with Progress(total, "stability") as bar:
-        study = run_stability(base, plan, progress=lambda k, n: bar.update(k))
+        study = run_stability(base, plan, progress=lambda k, n: bar.update(k), jobs=args.jobs)
     if sweep is not None and not args.no_measure:
         from workbench.studies.stability.measured import measure_records
         from workbench.studies.sweep import load_case_records
         records = list(load_case_records(Path(args.compare_sweep) / "cases").values())
         cells = [(c["controller"], c["h"], c["d"]) for c in study.cells]
         with Progress(len(cells), "measured rho") as bar:
-            measured = measure_records(records, cells=cells, samples=args.measure_samples,
+            measured = measure_records(records, cells=cells, samples=args.measure_samples, jobs=args.jobs,
                                        progress=lambda k, n: bar.update(k))
         study = study.with_measured(measured)
     if sweep is not None:

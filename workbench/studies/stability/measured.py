@@ -264,15 +264,18 @@ def cell_key(rec: dict[str, Any]) -> tuple[str, float, int]:
 
 
 def measure_records(records: Iterable[dict[str, Any]], *, cells: Iterable[tuple[str, float, int]] | None = None,
-                    samples: int = MEASURE_SAMPLES, engine: str = "auto",
+                    samples: int = MEASURE_SAMPLES, engine: str = "auto", jobs: int = 1,
                     progress: Callable[[int, int], None] | None = None) -> dict[tuple[str, float, int], dict[str, Any]]:
     """The measured rho of each (controller, h, d) cell of a sweep's case records (``cases/*.json``:
     key, scenario), restricted to ``cells`` when given.  Within a cell each condition (noise,
     M_lower, delta-d, gain, ...) is measured on its first seed (a hold without noise or jitter runs
     the same for every seed); the cell's measured_rho is the largest over its conditions, with the
     case id that gave it.  One tangent model per closed-loop Function; the run is replayed with the
-    engine that ran the case (``engine`` when the record does not say)."""
-    from workbench.sim.simulate import function_key
+    engine that ran the case (``engine`` when the record does not say).
+
+    ``jobs`` > 1: the runs of each closed-loop Function (one tangent model) go to one of that many
+    worker processes; the cells are put together in the same order as with jobs = 1, so the numbers
+    are the same."""
     want = None if cells is None else {(c, round(float(h), 12), int(d)) for c, h, d in cells}
     first: dict[tuple, dict[str, Any]] = {}
     for rec in records:
@@ -283,23 +286,34 @@ def measure_records(records: Iterable[dict[str, Any]], *, cells: Iterable[tuple[
         if cond not in first or int(rec["key"]["seed"]) < int(first[cond]["key"]["seed"]):
             first[cond] = rec
     todo = sorted(first.values(), key=lambda r: (cell_key(r), json.dumps(r["key"], sort_keys=True, default=str)))
-    models: dict[str, TangentModel] = {}
-    out: dict[tuple, dict[str, Any]] = {}
+    # the runs of one closed-loop Function share its tangent model: one group, one worker
+    groups: dict[str, list[int]] = {}
+    for i, rec in enumerate(todo):
+        groups.setdefault(_model_key(rec), []).append(i)
+    tasks = [(g, [todo[i] for i in idx], samples, engine) for g, idx in groups.items()]
+    measured: list[dict[str, Any] | None] = [None] * len(todo)
+    done = 0
     if progress:
         progress(0, len(todo))
-    for i, rec in enumerate(todo):
-        sc = Scenario.from_dict(rec["scenario"])
-        ctrl = str(rec["key"]["controller"])
-        fk = ctrl + function_key(apply_controller_variant(sc, ctrl))
-        if fk not in models:
-            if len(models) >= 4:            # the records come grouped by cell: a few models suffice
-                models.pop(next(iter(models)))
-            models[fk] = TangentModel.build(sc, ctrl)
-        # the engine that ran the case (its C library is then in the build cache), else ``engine``
-        eng = (rec.get("run") or {}).get("engine") or rec.get("metrics", {}).get("engine") or engine
-        m = measure_run(sc, ctrl, samples=samples, engine=eng if eng in ("c", "vm") else engine, model=models[fk])
-        m["case_id"] = rec.get("case_id")
-        m["seed"] = rec["key"].get("seed")
+    jobs = max(1, min(int(jobs), len(tasks)))
+
+    def collect(results) -> None:
+        nonlocal done
+        for g, ms in results:
+            for i, m in zip(groups[g], ms):
+                measured[i] = m
+            done += len(ms)
+            if progress:
+                progress(done, len(todo))
+
+    if jobs == 1:
+        collect(map(_measure_group, tasks))
+    else:
+        from workbench.studies.sweep import ProcessBackend
+        with ProcessBackend(jobs) as backend:
+            collect(backend.run(_measure_group, tasks))
+    out: dict[tuple, dict[str, Any]] = {}
+    for rec, m in zip(todo, measured):
         ck = cell_key(rec)
         prev = out.get(ck)
         if prev is None or _worse(m, prev):
@@ -307,9 +321,34 @@ def measure_records(records: Iterable[dict[str, Any]], *, cells: Iterable[tuple[
             out[ck] = m
         else:
             prev["conditions"] += 1
-        if progress:
-            progress(i + 1, len(todo))
     return out
+
+
+def _model_key(rec: dict[str, Any]) -> str:
+    """The closed-loop Function a case record runs (its controller and the scenario's function key)."""
+    from workbench.sim.simulate import function_key
+    ctrl = str(rec["key"]["controller"])
+    return ctrl + function_key(apply_controller_variant(Scenario.from_dict(rec["scenario"]), ctrl))
+
+
+def _measure_group(task) -> tuple[str, list[dict[str, Any]]]:
+    """(its key, measure_run on each record in order) of one closed-loop Function's records (one
+    tangent model)."""
+    key, recs, samples, engine = task
+    model = None
+    out = []
+    for rec in recs:
+        sc = Scenario.from_dict(rec["scenario"])
+        ctrl = str(rec["key"]["controller"])
+        if model is None:
+            model = TangentModel.build(sc, ctrl)
+        # the engine that ran the case (its C library is then in the build cache), else ``engine``
+        eng = (rec.get("run") or {}).get("engine") or rec.get("metrics", {}).get("engine") or engine
+        m = measure_run(sc, ctrl, samples=samples, engine=eng if eng in ("c", "vm") else engine, model=model)
+        m["case_id"] = rec.get("case_id")
+        m["seed"] = rec["key"].get("seed")
+        out.append(m)
+    return key, out
 
 
 def _worse(a: dict[str, Any], b: dict[str, Any]) -> bool:
