@@ -26,9 +26,11 @@ def call_if(name: str, cond, f_true: ca.Function, f_false: ca.Function, args: li
 
 
 def keep_or_reset(name: str, shape: tuple[int, int], value) -> tuple[ca.Function, ca.Function]:
-    """The branches (keep, reset) of a reset through :func:`call_if`: x -> x and x -> ``value``."""
-    x = ca.MX.sym("x", *shape)
-    return (ca.Function(name + "_keep", [x], [x]), ca.Function(name + "_reset", [x], [ca.MX(ca.DM(value))]))
+    """The branches (keep, reset) of a reset through :func:`call_if`: x -> x and x -> ``value``,
+    as SX Functions (the keep branch is straight-line loads and stores: about half the
+    instructions of the copy loop an MX identity generates)."""
+    x = ca.SX.sym("x", *shape)
+    return (ca.Function(name + "_keep", [x], [x]), ca.Function(name + "_reset", [x], [ca.SX(ca.DM(value))]))
 
 
 def sx_block(name: str, outputs: list, inputs: list) -> list:

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.control.branches import call_if, sx_block
+from workbench.control.branches import call_if, keep_or_reset, sx_block
 from workbench.control.functional import Q_expr, delta_Q_expr, euler_eta_next, tracking_errors
 from workbench.spec.params import VehicleParams
 from workbench.control.predictor import predictor_function
-from workbench.control.saturation import WrenchLimit, saturation_function
+from workbench.control.saturation import WrenchLimit, saturation_function, saturation_parts
 from workbench.spec.specs import ControllerDesign
 from workbench.model.vehicle import (COS_THETA_MIN, u_star, J_expr, J_inv_expr, N_PHI, N_REG, p_expr, regressor_expr,
                                      r_expr)
@@ -394,15 +394,14 @@ def ideal_gradient_function(design: ControllerDesign, k: ControllerConstants, ve
                        ["x_hat", "ref_a", "ref_b", "U", "tau2"], ["G", "Phi"])
 
 
-def checked_gain_expr(U, U0: np.ndarray):
-    """(U_out, U_sq, U_ok) of a gain U (SX): U_sq the squared block norms |U_i|_F^2, U_ok = 1 when
-    every |U_i|_F is within U_LIMIT (every U_sq_i within U_LIMIT^2, so the check needs no square
-    root), and then U_out = U, otherwise U0.  The norms themselves (sqrt U_sq) are taken outside:
-    a square root at a zero block has an infinite derivative, which a reverse sweep through a
-    Function whose other outputs are differentiated would turn into 0 * inf = NaN."""
+def gain_sq_expr(U):
+    """(U_sq, U_ok) of a gain U (SX): U_sq the squared block norms |U_i|_F^2, U_ok = 1 when every
+    |U_i|_F is within U_LIMIT (every U_sq_i within U_LIMIT^2, so the check needs no square root).
+    The norms themselves (sqrt U_sq) are taken outside: a square root at a zero block has an
+    infinite derivative, which a reverse sweep through a Function whose other outputs are
+    differentiated would turn into 0 * inf = NaN."""
     U_sq = ca.vertcat(*[ca.sumsqr(U[:, 6 * i:6 * i + 6]) for i in range(N_REG)])
-    U_ok = in_range(U_sq, U_LIMIT ** 2)
-    return ca.if_else(U_ok, U, ca.DM(U0)), U_sq, U_ok
+    return U_sq, in_range(U_sq, U_LIMIT ** 2)
 
 
 def checked_gain_norms(U_sq, U_ok, U0: np.ndarray):
@@ -412,22 +411,20 @@ def checked_gain_norms(U_sq, U_ok, U0: np.ndarray):
 
 def adaptation_branches(design: ControllerDesign, k: ControllerConstants) -> tuple[ca.Function, ca.Function]:
     """The two branches of the measured/residual adaptation in the controller step, SX Functions
-    ``(U, g, Phi, d) -> (U_next, U_out, U_sq, U_ok)``: ``gain_adaptation`` the gain update (50)
-    from the stand-in gradient G = g Phi^T, ``gain_keep`` U unchanged; both then check the gain
-    (:func:`checked_gain_expr`: U_out is what the step stores, U_next what its predictor and law
-    use), so the step writes the 540 entries of U once, not once per stage."""
+    ``(U, g, Phi, d) -> (U_next, U_sq, U_ok)``: ``gain_adaptation`` the gain update (50) from the
+    stand-in gradient G = g Phi^T, ``gain_keep`` U unchanged; both with the squared block norms of
+    the result in the same pass (:func:`gain_sq_expr`)."""
     U, g, Phi, d = ca.SX.sym("U", 6, N_PHI), ca.SX.sym("g", 6), ca.SX.sym("Phi", N_PHI), ca.SX.sym("d")
-    names_in, names_out = ["U", "g", "Phi", "d"], ["U_next", "U_out", "U_sq", "U_ok"]
+    names_in, names_out = ["U", "g", "Phi", "d"], ["U_next", "U_sq", "U_ok"]
     U_next = gain_update_function(design, k, rank_one=True)(U, g, Phi, d)
-    return (ca.Function("gain_adaptation", [U, g, Phi, d], [U_next, *checked_gain_expr(U_next, k.U0)],
-                        names_in, names_out),
-            ca.Function("gain_keep", [U, g, Phi, d], [U, *checked_gain_expr(U, k.U0)], names_in, names_out))
+    return (ca.Function("gain_adaptation", [U, g, Phi, d], [U_next, *gain_sq_expr(U_next)], names_in, names_out),
+            ca.Function("gain_keep", [U, g, Phi, d], [U, *gain_sq_expr(U)], names_in, names_out))
 
 
-def gain_check_function(U0: np.ndarray) -> ca.Function:
-    """``gain_check(U) -> (U_out, U_sq, U_ok)`` (SX) of :func:`checked_gain_expr`."""
+def gain_check_function() -> ca.Function:
+    """``gain_check(U) -> (U_sq, U_ok)`` (SX) of :func:`gain_sq_expr`."""
     U = ca.SX.sym("U", 6, N_PHI)
-    return ca.Function("gain_check", [U], list(checked_gain_expr(U, U0)), ["U"], ["U_out", "U_sq", "U_ok"])
+    return ca.Function("gain_check", [U], list(gain_sq_expr(U)), ["U"], ["U_sq", "U_ok"])
 
 
 def select_column(H, j, L):
@@ -578,9 +575,8 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         grad = measured_gradient_function(design, k, factor=True, gain_inputs=gain_inputs)
         g, Phi, rho_m = grad(y_u, ref_s, select_column(Xh, j, L), select_column(NDh, j, L), *gains[:1])
         # the gain update runs only where ok (skipped without a new sample)
-        U_cur, U_out, U_sq, U_ok = call_if("adaptation", ok_learn, *adaptation_branches(design, k),
-                                           [U, g, Phi, j])
-        checked = (U_out, U_sq, U_ok)
+        U_cur, U_sq, U_ok = call_if("adaptation", ok_learn, *adaptation_branches(design, k), [U, g, Phi, j])
+        checked = (U_sq, U_ok)
         rho_next = ca.if_else(ok_learn, rho_m, rho)
         adapted = ok_learn
     elif design.root_sign == "oppose-residual":
@@ -600,7 +596,9 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         U_next = call_if("ideal_adaptation", adapted, ca.Function("ideal_update", [Us, Gs, Ps, Ns], [upd(Us, Gs, Ps, Ns)]),
                          ca.Function("ideal_keep", [Us, Gs, Ps, Ns], [Us]), [U_cur, G_, Phi, N])[0]
     nd = ca.vertcat(nu_d, nut_d)
-    U_out, U_sq, U_ok = gain_check_function(k.U0)(U_next) if checked is None else checked
+    U_sq, U_ok = gain_check_function()(U_next) if checked is None else checked
+    # the gain stored: U_next, or U(0) where a block norm is beyond U_LIMIT (a branch)
+    U_out = call_if("gain_store", U_ok, *keep_or_reset("gain", (6, N_PHI), k.U0), [U_next])[0]
     U_norm_out = checked_gain_norms(U_sq, U_ok, k.U0)
     # ---- status and the safe command (one SX block), then the saturation
     law_out = [x_hat, tau, dg, nu_d, nut_d, rho_next, U_ok, adapted]
@@ -618,10 +616,19 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     tau_safe = tau_prev if design.safe_command == "hold" else ca.DM.zeros(6)
     tau_cmd = ca.if_else(fault, tau_safe, tau)
     mid_in = prim + pre + law_out
-    status, fault, tau_cmd = sx_block("controller_status", [status, fault, tau_cmd], mid_in)
+    if limit.kind == "thrusters":
+        # the saturation's test (the pseudo-inverse thrusts f0 and whether they are within the
+        # limits) in the status block; the allocation runs only where they are not
+        sat_test, sat_free, sat_alloc = saturation_parts(limit)
+        f0, inside = sat_test(tau_cmd)
+        status, fault, tau_cmd, f0, inside = sx_block("controller_status", [status, fault, tau_cmd, f0, inside],
+                                                      mid_in)
+        tau_out, f_out, n_sat, saturated = call_if("saturation", inside, sat_free, sat_alloc, [tau_cmd, f0])
+    else:
+        status, fault, tau_cmd = sx_block("controller_status", [status, fault, tau_cmd], mid_in)
     if limit.kind == "none":
         tau_out, f_out, n_sat, saturated = tau_cmd, None, None, ca.MX(0)
-    else:
+    elif limit.kind == "box":
         tau_out, f_out, n_sat, saturated = saturate(tau_cmd)
     # ---- the outputs (one SX block)
     # the designed nu_{n+1} of the command sent (nd is linear in tau; + 0 where nothing saturates)

@@ -12,7 +12,9 @@ stores in its input history, and hands to the plant) is one the vehicle can obey
   (the weighted least-norm thrusts, which is what the allocation returns there).  Otherwise the
   allocation (``allocation_function``, called through its public interface) gives thrusts within
   the limits and the command becomes the wrench they achieve, T f.  The allocation branch is a
-  short-circuit ``if_else``: a step that needs no saturation costs one 8 x 6 product.
+  branch (``workbench.control.branches.call_if``): a step that needs no saturation costs one 8 x 6
+  product, straight-line SX (``saturation_parts``; the controller step evaluates it in its own
+  status block).
 * ``box`` (a stated limit, ``tau_limit = [..6 values..]``): tau_i clipped to [-tau_limit_i,
   tau_limit_i], each axis on its own.
 * no limit (``tau_limit = "none"``, or ``"auto"`` on a vehicle without a thruster table): tau_n as
@@ -32,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from workbench.control.allocation import allocation_function, weighted_pinv
+from workbench.control.branches import call_if
 from workbench.spec.params import VehicleParams
 
 SAT_TOL = 1e-9   # relative change of the command that counts as saturated
@@ -76,6 +79,33 @@ def wrench_limit(vehicle: VehicleParams, actuators, allocation: dict | None = No
     return WrenchLimit("box", tau_max=np.asarray(tl, dtype=float))
 
 
+def saturation_parts(limit: WrenchLimit) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The thruster saturation (``limit.kind`` "thrusters") in its three parts, for a caller that
+    evaluates the test inside its own SX block: ``saturate_test(tau) -> (f0, inside)`` (SX: the
+    pseudo-inverse thrusts f0 = P tau and 1 when every f0_i is within its limits), and the two
+    branches ``(tau, f0) -> (tau_sat, f, n_sat, saturated)``: ``saturate_free`` (tau and f0 as
+    they are) and ``saturate_allocated`` (the allocation's thrusts and wrench T f)."""
+    veh = limit.vehicle
+    T = veh.T
+    nf = T.shape[1]
+    lo, hi = veh.thrust_limits
+    P = ca.DM(weighted_pinv(T, limit.weights))
+    ts = ca.SX.sym("tau", 6)
+    f0 = ca.mtimes(P, ts)
+    inside = ca.sum1((f0 <= ca.DM(hi)) * (f0 >= ca.DM(lo))) >= nf
+    test = ca.Function("saturate_test", [ts], [f0, inside], ["tau"], ["f0", "inside"])
+    fs = ca.SX.sym("f0", nf)
+    free = ca.Function("saturate_free", [ts, fs], [ts, fs, 0, 0], ["tau", "f0"], ["tau_sat", "f", "n_sat", "saturated"])
+    alloc = allocation_function(veh, limit.weights, limit.iterations, **(limit.options or {}))
+    tb, fb = ca.MX.sym("tau", 6), ca.MX.sym("f0", nf)
+    fa, n_sat_a = alloc(tb)
+    ta = ca.mtimes(ca.DM(T), fa)
+    sat_a = ca.sum1(ca.fabs(ta - tb) > SAT_TOL * (1 + ca.mmax(ca.fabs(tb)))) > 0
+    allocated = ca.Function("saturate_allocated", [tb, fb], [ta, fa, n_sat_a, sat_a], ["tau", "f0"],
+                            ["tau_sat", "f", "n_sat", "saturated"])
+    return test, free, allocated
+
+
 def saturation_function(limit: WrenchLimit) -> ca.Function:
     """``saturate(tau) -> (tau_sat, f, n_sat, saturated)``: the command saturated at ``limit``, the
     thrusts (n_thrusters entries; an empty output without a thruster table), the thrusters at a
@@ -83,24 +113,10 @@ def saturation_function(limit: WrenchLimit) -> ca.Function:
     tau = ca.MX.sym("tau", 6)
     scale = 1 + ca.mmax(ca.fabs(tau))
     if limit.kind == "thrusters":
-        veh = limit.vehicle
-        T = veh.T
-        nf = T.shape[1]
-        lo, hi = veh.thrust_limits
-        alloc = allocation_function(veh, limit.weights, limit.iterations, **(limit.options or {}))
-        f0 = ca.mtimes(ca.DM(weighted_pinv(T, limit.weights)), tau)
-        inside = ca.sum1((f0 <= ca.DM(hi)) * (f0 >= ca.DM(lo))) >= nf
-
-        tb = ca.MX.sym("tau", 6)
-        fa, n_sat_a = alloc(tb)
-        ta = ca.mtimes(ca.DM(T), fa)
-        sat_a = ca.sum1(ca.fabs(ta - tb) > SAT_TOL * (1 + ca.mmax(ca.fabs(tb)))) > 0
-        allocated = ca.Function("saturate_allocated", [tb], [ca.vertcat(ta, fa, n_sat_a, sat_a)])
-        free = ca.Function("saturate_free", [tb], [ca.vertcat(tb, ca.mtimes(ca.DM(weighted_pinv(T, limit.weights)),
-                                                                            tb), 0, 0)])
-        out = ca.if_else(inside, free(tau), allocated(tau), True)
-        tau_sat, f, n_sat, sat = out[:6], out[6:6 + nf], out[6 + nf], out[7 + nf]
-        return ca.Function("saturate", [tau], [tau_sat, f, n_sat, sat], ["tau"], ["tau_sat", "f", "n_sat", "saturated"])
+        test, free, allocated = saturation_parts(limit)
+        f0, inside = test(tau)
+        out = call_if("saturate_branch", inside, free, allocated, [tau, f0])
+        return ca.Function("saturate", [tau], out, ["tau"], ["tau_sat", "f", "n_sat", "saturated"])
     if limit.kind == "box":
         tm = ca.DM(limit.tau_max)
         # comparisons and selects (no fmin/fmax calls in the C); NaN compares false and passes
