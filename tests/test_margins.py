@@ -207,3 +207,23 @@ def test_delay_fault_rate_is_the_renewal_root_of_loss_runs():
         assert delay_fault_rate(delay, NoiseSpec(drop_probability=q), 3, 7) == pytest.approx(renewal(q), rel=1e-9)
     lim = fault_limit(lambda q: delay_fault_rate(delay, NoiseSpec(drop_probability=q), 3, 7), 0.9, 1e-4)
     assert lim["limited"] and renewal(lim["top"]) <= FAULT_RATE < renewal(lim["top"] + 1e-4)
+
+
+def test_link_margins_spread_the_jitter_about_the_cells_delay_not_the_scenarios():
+    """A cell at d0 = 3 of a scenario whose own delay is 1 period (uniform +-1): the jitter family
+    spreads the delay about d0 up to +-d0 (values 0..6; about the scenario's 1 period that would be
+    a negative delay), and its point at the scenario's amplitude 1 is the mean-square radius the
+    stability study gives the same cell by its own path (grid_scenario's delay at d0)."""
+    from workbench.spec.scenario import load_scenario
+    from workbench.studies.stability import StabilityPlan, run_stability
+    from workbench.studies.stability.margins import run_margins
+    sc = load_scenario("paper-hold")
+    sc = sc.replace(delay=sc.delay.replace(sensor_steps=1, pattern="uniform", amplitude=1))
+    r = run_margins(sc, h=(0.1,), controllers=("fixed-zero",), delay_steps=(3,), points=2, ms_states=1000,
+                    spread_tol=0.5, loss_tol=0.25)
+    jit = r.cells[0]["jitter"]
+    scan = dict((a, v) for a, v in jit["scan"])
+    assert max(scan) == 3.0 and jit["nominal"] == 1.0
+    study = run_stability(sc, StabilityPlan(h=(0.1,), delay_steps=(3,), controllers=("fixed-zero",), certify=False,
+                                            jsr_length=0))
+    assert scan[1.0] == pytest.approx(study.cells[0]["ms_spectral_radius"], rel=1e-9)

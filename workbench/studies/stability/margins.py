@@ -451,7 +451,10 @@ def run_margins(base, *, h, controllers, delay_steps, cap_s: float = 4.0, points
                     row.update(jitter=None, loss=None,
                                reason=f"not attempted: {states} reduced states > {ms_states} (--margin-ms-states)")
                 else:
-                    row.update(cell_link_margins(lj, fp, int(d0), base.delay, base.noise, points=points, rho=rho,
+                    # the link at this cell: the scenario's jitter and losses about d0 (not about the
+                    # scenario's own nominal delay, which a spread of d0 periods would take below zero)
+                    cell_delay = grid_scenario(base, plan, float(hv), int(d0)).delay
+                    row.update(cell_link_margins(lj, fp, int(d0), cell_delay, base.noise, points=points, rho=rho,
                                                 spread_tol=spread_tol, loss_tol=loss_tol, progress=tick))
                     row["reason"] = None
                 cells.append(row)
