@@ -61,7 +61,7 @@ JSON, per cell (--json, DIR/stability.json; docs/stability.md):
 """
 
 MARGIN_FLAGS = {"--margin-max-delay-s": 4.0, "--margin-points": 6, "--margin-tol-s": 0.005, "--margin-spread-tol": 0.02,
-                "--margin-loss-tol": 0.005, "--margin-ms-states": 400, "--no-link-margins": False}
+                "--margin-loss-tol": 0.005, "--margin-ms-states": 2000, "--no-link-margins": False}
 MAX_SDP_TIME_S = 86_400.0   # a day per cell: a finite budget is what makes the bisection stop
 MAX_CELLS = 20_000          # controllers x h x d of one study (each cell is a Newton solve and a Jacobian)
 GRID = "uuvwb stability --scenario paper-hold --h 0.02,0.05,0.1,0.2,0.3 --delay-steps 0,1,2,3,5,8"
@@ -113,7 +113,8 @@ def register(sub) -> None:
     p.add_argument("--margin-ms-states", type=int_arg(1, 5000),
                    default=MARGIN_FLAGS["--margin-ms-states"], metavar="N",
                    help="with --margins: jitter and loss margins only for cells whose reduced loop has at most N "
-                        "states (default 400; the adaptive law's U makes ~900 and hours a cell)")
+                        "states (default 2000: the case study's adaptive law has 906, 8-34 s a cell on the exact block "
+                        "reduction)")
     p.add_argument("--no-link-margins", action="store_true",
                    help="with --margins: the delay margin only (seconds a controller and h)")
     p.add_argument("--delay-s", default=None, metavar="LIST",

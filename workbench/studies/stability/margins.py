@@ -350,7 +350,8 @@ def cell_link_margins(lj, fp, d0: int, delay, noise, *, points: int = 6, spread_
 
 
 # ------------------------------------------------------------------ the study
-MS_STATES = 400     # default: the mean-square margins only where the reduced loop has at most this many states
+MS_STATES = 2000    # default: the mean-square margins only where the reduced loop has at most this many states
+                    # (the case study's adaptive law: 906, 8-34 s a cell on the exact block reduction)
 
 
 def link_summary(delay, noise, d0: int) -> dict[str, Any]:
