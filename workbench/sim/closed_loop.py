@@ -85,7 +85,9 @@ class StateLayout:
     @property
     def blocks(self) -> tuple[tuple[str, tuple[int, int]], ...]:
         L = self.L
-        out = (("n", (1, 1)), ("x", (12, 1)), ("X_hist", (12, self.Ls)), ("y", (12, 1)), ("s", (1, 1)),
+        # x, X_hist adjacent (the sensor link gathers from both as one 12 x (Ls + 1) slice) and
+        # s, y, guard in the order of the controller step's guard input (one slice of z, no copy)
+        out = (("n", (1, 1)), ("x", (12, 1)), ("X_hist", (12, self.Ls)), ("s", (1, 1)), ("y", (12, 1)),
                ("guard", (N_GUARD - 13, 1)), ("tau_hist", (6, L)), ("xhat_hist", (12, L)), ("nd_hist", (12, L)), ("ref_hist", (12, L)),
                ("U", (6, N_PHI)), ("rho", (6, 1)), ("dead", (1, 1)))
         if self.frac:  # Xm_hist column j: x(t_{n-j} - f h), f the sensor delay's fraction of a period
@@ -113,6 +115,11 @@ class StateLayout:
         for name, (a, b, shp) in self.offsets.items():
             out[name] = ca.reshape(z[a:b], shp[0], shp[1])
         return out
+
+    def span(self, z, first: str, last: str):
+        """z over the consecutive blocks ``first`` .. ``last`` as one slice (in generated code a
+        pointer into z, where a concatenation of the blocks would be a copy)."""
+        return z[self.offsets[first][0]:self.offsets[last][1]]
 
     def pack(self, parts: dict) -> ca.MX:
         return ca.vertcat(*[ca.vec(parts[name]) for name, _ in self.blocks])
@@ -257,7 +264,7 @@ def build_closed_loop(scenario: Scenario, *, allocation: dict | None = None, dea
     n, x = P["n"], P["x"]
     # ---- sensor link: the sample of t_{n-d} arrives with its stamp n - d; the controller step
     # decides whether to use it (newest valid sample wins)
-    cands = ca.horzcat(x, P["X_hist"])
+    cands = ca.reshape(lay.span(z, "x", "X_hist"), 12, lay.Ls + 1)   # [x, X_hist]
     stuck = link > 1.5
     f_s = None
     if frac:
@@ -280,7 +287,7 @@ def build_closed_loop(scenario: Scenario, *, allocation: dict | None = None, dea
     # goes from the gain update straight into z_next without one more 540-double copy
     res = dict(zip(ctrl.name_out(), ctrl.call(
         [n, cand, d, arrived, n - d, P["tau_hist"], P["xhat_hist"], P["nd_hist"], ref_s, ref_a, ref_b, P["U"],
-         P["rho"], ca.vertcat(P["s"], P["y"], P["guard"])] + ([f_s + f_a] if frac else []), True, False)))
+         P["rho"], lay.span(z, "s", "guard")] + ([f_s + f_a] if frac else []), True, False)))
     tau, U_next, x_hat, nd, rho_next = res["tau"], res["U_next"], res["x_hat"], res["nd"], res["rho_next"]
     diag, guard_next, status, events, U_norm = (res[k_] for k_ in ("diag", "guard_next", "status", "events",
                                                                     "U_norm"))
@@ -341,7 +348,7 @@ def build_closed_loop(scenario: Scenario, *, allocation: dict | None = None, dea
     age, new, pos_err2, code, dead_out = sx_block("closed_loop_faults", [age, new, pos_err2, code, dead_out],
                                                   [z, u, guard_next, events, x_next, status])
     pos_err = ca.sqrt(pos_err2)
-    new_parts = {"n": n + 1, "x": x_next, "X_hist": _shift_in(P["X_hist"], x), "y": y, "s": s_new,
+    new_parts = {"n": n + 1, "x": x_next, "X_hist": lay.span(z, "x", "X_hist")[:12 * lay.Ls], "y": y, "s": s_new,
                  "guard": guard_next[13:],
                  "tau_hist": _shift_in(P["tau_hist"], tau_store), "xhat_hist": _shift_in(P["xhat_hist"], x_hat),
                  "nd_hist": _shift_in(P["nd_hist"], nd), "ref_hist": _shift_in(P["ref_hist"], ref_now[:12]),
