@@ -729,6 +729,7 @@ def measure_controller_step(a: argparse.Namespace, log=print) -> dict:
     machine is shared), its median reported; and both steps' instructions per call (callgrind)."""
     from controller_step import (callgrind_per_call, controller_inputs_at, pre_guard_controller_step,
                                  pre_guard_inputs, run_c_benchmark)
+    from historic_step import HistoricStep, HistoricStepUnavailable
     try:
         cl = build_closed_loop(load_scenario(a.scenario))
         f, args, n_at = controller_inputs_at(cl, 3)
@@ -736,12 +737,24 @@ def measure_controller_step(a: argparse.Namespace, log=print) -> dict:
         args_pre = pre_guard_inputs(f, args, f_pre)
         calls, repeats = (20_000, 3) if a.quick else (200_000, 5)
         rounds = 1 if a.quick else 3
-        runs: dict[str, list[dict]] = {"guarded": [], "pre_guard": []}
+        # the step as it was before the guards: that commit's own code, compiled here with today's flags
+        hdir = Path(tempfile.mkdtemp(prefix="uuvwb-historic-"))
+        _TEMP_DIRS.append(hdir)
+        try:
+            if a.quick:       # --quick proves the script runs; the old tree's build adds ~15 s
+                raise HistoricStepUnavailable("not built with --quick")
+            hist = HistoricStep(hdir, scenario=a.scenario, delay=3, calls=calls, repeats=repeats)
+        except (HistoricStepUnavailable, subprocess.CalledProcessError) as exc:
+            hist = None
+            log(f"historic step: unavailable ({str(exc).splitlines()[0]})")
+        runs: dict[str, list[dict]] = {"guarded": [], "pre_guard": [], "historic": []}
         for r in range(rounds):
             for key, fn, ins in (("guarded", f, args), ("pre_guard", f_pre, args_pre)):
                 cdir = Path(tempfile.mkdtemp(prefix="uuvwb-cbench-"))
                 _TEMP_DIRS.append(cdir)
                 runs[key].append(run_c_benchmark(fn, ins, calls=calls, repeats=repeats, folder=cdir))
+            if hist is not None:
+                runs["historic"].append(hist.time())
         cstep = dict(runs["guarded"][-1])
         cstep["ns_median"] = statistics.median(x["ns_median"] for x in runs["guarded"])
         cstep["ns_min"] = min(x["ns_min"] for x in runs["guarded"])
@@ -752,6 +765,12 @@ def measure_controller_step(a: argparse.Namespace, log=print) -> dict:
         cstep["pre_guard_matches_vm"] = all(x["matches_vm"] for x in runs["pre_guard"])
         cstep["over_pre_guard"] = statistics.median(g["ns_median"] / p["ns_median"]
                                                     for g, p in zip(runs["guarded"], runs["pre_guard"]))
+        if hist is not None:
+            cstep["historic_commit"] = hist.info["commit"]
+            cstep["historic_ns_median"] = statistics.median(x["ns_median"] for x in runs["historic"])
+            cstep["historic_matches_vm"] = all(x["matches_vm"] for x in runs["historic"])
+            cstep["over_historic"] = statistics.median(g["ns_median"] / p["ns_median"]
+                                                       for g, p in zip(runs["guarded"], runs["historic"]))
         if not a.quick:
             cdir = Path(tempfile.mkdtemp(prefix="uuvwb-cgrind-"))
             _TEMP_DIRS.append(cdir)
@@ -759,6 +778,10 @@ def measure_controller_step(a: argparse.Namespace, log=print) -> dict:
             cstep["pre_guard_instructions"] = callgrind_per_call(f_pre, args_pre, cdir / "pre")
             if cstep["instructions"] and cstep["pre_guard_instructions"]:
                 cstep["instructions_over_pre_guard"] = cstep["instructions"] / cstep["pre_guard_instructions"]
+            if hist is not None:
+                cstep["historic_instructions"] = hist.instructions()
+                if cstep["instructions"] and cstep["historic_instructions"]:
+                    cstep["instructions_over_historic"] = cstep["instructions"] / cstep["historic_instructions"]
         log(f"controller step: {cstep['ns_median']:.0f} ns, pre-guard {cstep['pre_guard_ns_median']:.0f} ns")
     except (RuntimeError, IndexError, ValueError, AssertionError, subprocess.CalledProcessError) as exc:
         cstep = {"error": str(exc), "ns_median": float("nan")}
@@ -821,9 +844,15 @@ def print_summary(result: dict) -> None:
     print(f"  pre-guard step (same predictor, adaptation and law; no guards, saturation or safe command), same "
           f"sample, alternating rounds: {cstep.get('pre_guard_ns_median', nan):.0f} ns/call; guarded / pre-guard "
           f"{cstep.get('over_pre_guard', nan):.2f} (median of per-round ratios)")
+    if "historic_ns_median" in cstep:
+        print(f"  the step of {cstep['historic_commit']} (before the guards: that commit's code and defaults, today's "
+              f"flags), same rounds: {cstep['historic_ns_median']:.0f} ns/call, matches its VM: "
+              f"{cstep['historic_matches_vm']}; guarded / historic {cstep['over_historic']:.2f}")
     if cstep.get("instructions"):
         print(f"  instructions per call (callgrind): guarded {cstep['instructions']:.0f}, pre-guard "
-              f"{cstep['pre_guard_instructions']:.0f}, ratio {cstep['instructions_over_pre_guard']:.2f}")
+              f"{cstep['pre_guard_instructions']:.0f}, ratio {cstep['instructions_over_pre_guard']:.2f}"
+              + (f"; historic {cstep['historic_instructions']:.0f}, ratio {cstep['instructions_over_historic']:.2f}"
+                 if cstep.get("instructions_over_historic") else ""))
     print(f"compile: cold {compile_times['cold']['total_s']:.2f} s (generate {compile_times['cold']['generate_s']:.2f} s, "
           f"gcc {compile_times['cold']['compile_s']:.2f} s), cache hit {compile_times['cached']['total_s']:.2f} s")
     print(f"numpy baseline matches the VM trajectory: {result['numpy_matches']} (max |x diff| "
@@ -864,6 +893,7 @@ def _main(argv: list[str] | None = None) -> int:
         "rows": rows, "ratios": speed_ratios(rows, run, fl, cl, chain_steps, a.threads),
         "controller_step_ns": cstep.get("ns_median"),
         "controller_step_over_pre_guard": cstep.get("over_pre_guard"),
+        "controller_step_over_historic": cstep.get("over_historic"),
         "controller_step": cstep, "flops": fl, "scalar_flops_per_s": thr, "flop_bound_s": fl["total"] / thr,
         "flop_bound_sincos_at_cost_s": bound_trig,
         "kernel": kern, "blocks": run["blocks"], "critical_path": plant_chain_bound(cl, chain_steps, kern),

@@ -34,3 +34,17 @@ def test_closed_loop_benchmark_quick_json(tmp_path):
     assert data["c_vs_vm_max_abs_diff"] <= 1e-10
     assert data["controller_step"]["matches_vm"] is True
     assert data["controller_step_ns"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.gcc
+@pytest.mark.skipif(not codegen.compiler_available(), reason="no C compiler")
+def test_the_historic_step_is_built_from_the_commit_before_the_guards(tmp_path):
+    # the baseline is that commit's own controller step: no guard state, no stamp input, and its
+    # generated C (compiled here) reproduces that commit's CasADi VM
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from historic_step import HistoricStep
+    st = HistoricStep(tmp_path, calls=2000, repeats=1)
+    assert st.info["function"] == "controller_step" and "guard" not in st.info["inputs"]
+    assert "t_s" not in st.info["inputs"] and st.info["inputs"][:4] == ["n", "y", "age", "new"]
+    assert st.time()["matches_vm"] is True
