@@ -415,10 +415,10 @@ def adaptation_branches(design: ControllerDesign, k: ControllerConstants) -> tup
     stand-in gradient G = g Phi^T, ``gain_keep`` U unchanged; both with the squared block norms of
     the result in the same pass (:func:`gain_sq_expr`)."""
     U, g, Phi, d = ca.SX.sym("U", 6, N_PHI), ca.SX.sym("g", 6), ca.SX.sym("Phi", N_PHI), ca.SX.sym("d")
-    names_in, names_out = ["U", "g", "Phi", "d"], ["U_next", "U_sq", "U_ok"]
+    names_in, names_out = ["U", "g", "Phi", "d"], ["U_next"]
     U_next = gain_update_function(design, k, rank_one=True)(U, g, Phi, d)
-    return (ca.Function("gain_adaptation", [U, g, Phi, d], [U_next, *gain_sq_expr(U_next)], names_in, names_out),
-            ca.Function("gain_keep", [U, g, Phi, d], [U, *gain_sq_expr(U)], names_in, names_out))
+    return (ca.Function("gain_adaptation", [U, g, Phi, d], [U_next], names_in, names_out),
+            ca.Function("gain_keep", [U, g, Phi, d], [U], names_in, names_out))
 
 
 def gain_check_function() -> ca.Function:
@@ -575,8 +575,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         grad = measured_gradient_function(design, k, factor=True, gain_inputs=gain_inputs)
         g, Phi, rho_m = grad(y_u, ref_s, select_column(Xh, j, L), select_column(NDh, j, L), *gains[:1])
         # the gain update runs only where ok (skipped without a new sample)
-        U_cur, U_sq, U_ok = call_if("adaptation", ok_learn, *adaptation_branches(design, k), [U, g, Phi, j])
-        checked = (U_sq, U_ok)
+        U_cur = call_if("adaptation", ok_learn, *adaptation_branches(design, k), [U, g, Phi, j])[0]
         rho_next = ca.if_else(ok_learn, rho_m, rho)
         adapted = ok_learn
     elif design.root_sign == "oppose-residual":
@@ -596,7 +595,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         U_next = call_if("ideal_adaptation", adapted, ca.Function("ideal_update", [Us, Gs, Ps, Ns], [upd(Us, Gs, Ps, Ns)]),
                          ca.Function("ideal_keep", [Us, Gs, Ps, Ns], [Us]), [U_cur, G_, Phi, N])[0]
     nd = ca.vertcat(nu_d, nut_d)
-    U_sq, U_ok = gain_check_function()(U_next) if checked is None else checked
+    U_sq, U_ok = gain_check_function()(U_next)
     # the gain stored: U_next, or U(0) where a block norm is beyond U_LIMIT (a branch)
     U_out = call_if("gain_store", U_ok, *keep_or_reset("gain", (6, N_PHI), k.U0), [U_next])[0]
     U_norm_out = checked_gain_norms(U_sq, U_ok, k.U0)
