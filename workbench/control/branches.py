@@ -33,12 +33,28 @@ def keep_or_reset(name: str, shape: tuple[int, int], value) -> tuple[ca.Function
     return (ca.Function(name + "_keep", [x], [x]), ca.Function(name + "_reset", [x], [ca.SX(ca.DM(value))]))
 
 
-def sx_block(name: str, outputs: list, inputs: list) -> list:
+def sx_block(name: str, outputs: list, inputs: list, *, unless=None, given: tuple = ()) -> list:
     """The MX expressions ``outputs``, functions of the MX values ``inputs`` (symbols, or outputs
     of calls), as ONE call of an SX Function ``name`` (their graph between ``inputs`` and
     ``outputs`` expanded).  Every symbol the outputs depend on must be among (or behind) the
-    inputs; parametric gathers (``select_column``) have no SX form and stay outside."""
+    inputs; parametric gathers (``select_column``) have no SX form and stay outside.
+
+    With ``unless`` (a 0/1 value among the inputs) and ``given`` (pairs (expression, value): an
+    input or an expression of the outputs' graph, and what it equals wherever ``unless`` is 0):
+    two branches through :func:`call_if`, the block as written where ``unless`` is 1 and, where
+    it is 0, the block with the ``given`` values put in, so the selects on them fold away (a
+    select on a 0/1 value is two selects and an add)."""
     inputs = list(inputs)
     syms = [ca.MX.sym(f"i{k}", v.sparsity()) for k, v in enumerate(inputs)]
-    outs = ca.graph_substitute(list(outputs), inputs, syms)
-    return ca.Function(name, syms, outs).expand().call(inputs)
+    f = ca.Function(name, syms, ca.graph_substitute(list(outputs), inputs, syms)).expand()
+    if unless is None:
+        return f.call(inputs)
+    # an input's value goes into the expanded block, an inner expression's into the MX graph
+    at = {k: v for e, v in given for k, x in enumerate(inputs) if ca.is_equal(x, e)}
+    inner = [(e, v) for e, v in given if not any(ca.is_equal(x, e) for x in inputs)]
+    outs = ca.graph_substitute(list(outputs), [e for e, _ in inner], [v for _, v in inner]) if inner else outputs
+    g = ca.Function(name, syms, ca.graph_substitute(list(outs), inputs, syms)).expand()
+    xs = g.sx_in()
+    fast = ca.Function(name + "_given", xs, ca.substitute(g.call(xs), [xs[k] for k in at],
+                                                          [ca.SX(v) for v in at.values()]))
+    return call_if(name + "_branch", unless, f, fast, inputs)

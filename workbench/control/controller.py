@@ -518,7 +518,9 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
         else ca.MX.zeros(12)
     # ---- input checks (range tests: false for NaN and inf)
     n_ok = (n >= 0) * (n <= N_LIMIT) * (ca.floor(n) == n)
-    guard_ok = in_range(G, N_LIMIT) * (s_last <= n) * in_range(y_last, STATE_LIMIT) \
+    # y_last and tau_last are tested at their own (smaller) limits, the rest of the state at N_LIMIT
+    g_rest = ca.vertcat(s_last, G[go["hold"].start:])
+    guard_ok = in_range(g_rest, N_LIMIT) * (s_last <= n) * in_range(y_last, STATE_LIMIT) \
         * in_range(tau_last, TAU_LIMIT) * (hold >= 0) * (stuck_run >= 0)
     in_ok = n_ok * guard_ok * in_range(ca.vertcat(ref_s, ref_a, ref_b), REF_LIMIT) * in_range(rho, STATE_LIMIT)
     if frac is not None:
@@ -638,7 +640,8 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     counts = G[go["n_bad_samples"].start:go["n_saturated"].stop]
     counts_next = counts + ca.vertcat(ev_bad, ev_late, ev_spike, 1 - arrived, fault, suspect, saturated)
     s_next = ca.if_else(in_ok, s_u, NO_SAMPLE)
-    guard_next = ca.vertcat(s_next, _or_zero(y_u, STATE_LIMIT), ca.if_else(fault, tau_prev, tau_out),
+    y_store = _or_zero(y_u, STATE_LIMIT)   # y_u itself wherever in_ok (y and y_last range-tested)
+    guard_next = ca.vertcat(s_next, y_store, ca.if_else(fault, tau_prev, tau_out),
                             ca.if_else(in_ok, hold_next, 0), _or_zero(counts_next, N_LIMIT),
                             ca.if_else(in_ok, stuck_run_next, 0),
                             ca.if_else(in_ok * saturated, n, ca.if_else(in_ok, sat_last, NO_SAMPLE)))
@@ -648,7 +651,8 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     sat_out = [tau_out, saturated] if limit.kind != "none" else []
     x_hat_out, nd_out, rho_out, guard_next, events, diag = sx_block(
         "controller_outputs", [x_hat_out, nd_out, rho_out, guard_next, events, diag],
-        mid_in + [status, fault, tau_cmd] + sat_out)
+        mid_in + [status, fault, tau_cmd] + sat_out, unless=fault,
+        given=((fault, 0), (status, 0), (in_ok, 1), (y_store, y_u)))
     thr_out, thr_names = ([f_out, n_sat], ["f", "n_sat"]) if limit.kind == "thrusters" else ([], [])
     return ca.Function(
         "controller_step",
