@@ -7,7 +7,9 @@ Instruction counts do not depend on what else the machine runs (unlike times on 
 
 * chunk: the closed-loop chunk (workbench.sim.native, CHUNK samples chained) as a standalone
   program over one whole run of the scenario (its samples in whole chunks), compiled with the
-  simulation library's flags (``native.OPT_FLAGS``) plus ``-g``;
+  simulation library's flags plus ``-g`` -- with AVX2 where the library has AVX-512
+  (``native.CALLGRIND_FLAGS``: valgrind runs no AVX-512 instruction, so on such a machine the
+  counts are those of the AVX2 build, which spills more);
 * step: the exported controller step at the benchmark's sample (benchmarks/controller_step.py,
   d = 3), compiled with the export's flags (``buildcache.OPT_FLAGS``).
 
@@ -112,10 +114,10 @@ def profile_chunk(cl, folder: Path) -> dict:
                              sz_arg=f.sz_arg() + 1, sz_res=f.sz_res() + 1, sz_iw=f.sz_iw() + 1, sz_w=f.sz_w() + 1,
                              chunks=chunks, per_chunk=U.shape[0] * native.CHUNK)
     (folder / "main.c").write_text(main)
-    _compile(codegen.find_compiler(), native.OPT_FLAGS, [folder / "main.c", folder / "chunk.c"], folder / "bench")
+    _compile(codegen.find_compiler(), native.CALLGRIND_FLAGS, [folder / "main.c", folder / "chunk.c"], folder / "bench")
     total, blocks = callgrind_blocks(folder / "bench", folder / "chunk.c", folder)
     return {"what": "chunk", "per": "sample", "count": chunks * native.CHUNK, "total": total, "blocks": blocks,
-            "flags": list(native.OPT_FLAGS)}
+            "flags": list(native.CALLGRIND_FLAGS)}
 
 
 def profile_step(cl, folder: Path, calls: int = 5000) -> dict:

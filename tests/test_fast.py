@@ -4,6 +4,7 @@ benchmarks/closed_loop.py)."""
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -106,6 +107,25 @@ def test_nan_state_is_detected_in_compiled_code(short_case):
     _, out = run(z0, cl.inputs()[:, :200])
     dead = out[cl.output_slices["dead"]][0]
     assert dead[0] == 1.0      # diverged at the first sample; the runners stop there
+
+
+@pytest.mark.gcc
+@needs_gcc
+def test_simulation_library_has_no_fused_multiply_add(short_case):
+    """The library's ISA flags may bring FMA instructions (AVX-512F has them): none may be in the
+    machine code (a fused a*b+c rounds once, the VM twice), and the C run equals the VM's bit for bit."""
+    import shutil
+    import subprocess
+    cl = build_closed_loop(short_case)
+    lib = fast.compile_chunk(cl).library
+    if shutil.which("objdump"):
+        asm = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(lib.so_path)], capture_output=True,
+                             text=True, check=True).stdout
+        fused = [ln for ln in asm.splitlines() if re.search(r"\s(vfn?m(add|sub)\w*|vfm(addsub|subadd)\w*)\s", ln)]
+        assert not fused, fused[:3]
+    c, v = run_closed_loop(cl, engine="c"), run_closed_loop(cl, engine="vm")
+    for name in FIELDS:
+        assert np.array_equal(getattr(c, name), getattr(v, name), equal_nan=True), name
 
 
 @pytest.mark.gcc

@@ -36,23 +36,40 @@ from workbench.sim.closed_loop import ClosedLoop
 CHUNK = 200
 
 
+AVX2_FLAGS = ("-mavx2",)
+# AVX-512 (F + VL) for its 32 vector registers: the scalar code of the SX blocks (RK4 sub-step,
+# predictor, gain update) spills far less than with x86's 16 (the RK4 sub-step's stack operands
+# 510 -> 294), ~9 % less run time on the case study.  AVX-512F also brings FMA instructions, which
+# would round differently from the VM: contraction stays off (-std=c99, and -ffp-contract=off
+# said explicitly) and the straight-line (SLP) vectoriser is off, whose add/sub pattern gcc 12
+# fuses into vfmsubadd whatever -ffp-contract says (seen on the quaternion of plant_enter).
+# 256-bit vectors at most: the copy loops gain nothing from zmm, and on some CPUs zmm lowers the
+# clock.
+AVX512_FLAGS = ("-mavx512f", "-mavx512vl", "-mprefer-vector-width=256", "-fno-tree-slp-vectorize",
+                "-ffp-contract=off")
+
+
 def host_isa_flags() -> tuple[str, ...]:
-    """``("-mavx2",)`` on an x86-64 Linux machine whose CPU has AVX2, else ().
+    """AVX512_FLAGS on an x86-64 Linux machine whose CPU has AVX-512 F and VL, else AVX2_FLAGS
+    (``-mavx2``) where it has AVX2, else ().
 
     The simulation library is built on, and for, the machine that runs it (its cache key holds
-    the flags, so a machine without AVX2 computes another key and builds its own).  AVX2 gives
-    the three-operand VEX forms of the same scalar SSE2 operations: the register copies x86's
-    two-operand forms need before each destructive op disappear (about 19 % of the chunk's
-    instructions, callgrind) and the copy loops move 4 doubles at once.  The arithmetic is the
-    same: no FMA (that would be -mfma; -std=c99 also keeps contraction off), no reassociation,
-    so the library's numbers equal the VM's bit for bit as before."""
+    the flags, so a machine without these extensions computes another key and builds its own).
+    AVX2 gives the three-operand VEX forms of the same scalar SSE2 operations: the register
+    copies x86's two-operand forms need before each destructive op disappear (about 19 % of the
+    chunk's instructions, callgrind) and the copy loops move 4 doubles at once; AVX-512 adds the
+    registers (AVX512_FLAGS).  The arithmetic is the same: no FMA, no reassociation, so the
+    library's numbers equal the VM's bit for bit as before."""
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
         return ()
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
             for line in fh:
                 if line.startswith("flags"):
-                    return ("-mavx2",) if " avx2" in line else ()
+                    have = set(line.split(":", 1)[-1].split())
+                    if {"avx512f", "avx512vl"} <= have:
+                        return AVX512_FLAGS
+                    return AVX2_FLAGS if "avx2" in have else ()
     except OSError:
         pass
     return ()
@@ -61,6 +78,8 @@ def host_isa_flags() -> tuple[str, ...]:
 # Flags of the simulation library: strict warnings (codegen.STRICT_FLAGS) plus the project's
 # optimisation flags (codegen.OPT_FLAGS, measured there) and this machine's vector ISA.
 OPT_FLAGS = codegen.OPT_FLAGS + host_isa_flags()
+# valgrind (benchmarks/instructions.py) runs no AVX-512 instruction: profiles build with AVX2 instead
+CALLGRIND_FLAGS = codegen.OPT_FLAGS + (AVX2_FLAGS if host_isa_flags() else ())
 # mapaccum unrolls into nested groups of ``base`` calls, and each level copies every state once
 # more; a flat group is cheapest to run but slow to build (base 200: 7 s, base 50: 0.2 s)
 CHUNK_BASE = 50
