@@ -599,7 +599,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     nd = ca.vertcat(nu_d, nut_d)
     U_sq, U_ok = gain_check_function()(U_next)
     # the gain stored: U_next, or U(0) where a block norm is beyond U_LIMIT (a branch)
-    U_out = call_if("gain_store", U_ok, *keep_or_reset("gain", (6, N_PHI), k.U0), [U_next])[0]
+    U_out = call_if("gain_store", U_ok, *keep_or_reset("gain_store", (6, N_PHI), k.U0), [U_next])[0]
     U_norm_out = checked_gain_norms(U_sq, U_ok, k.U0)
     # ---- status and the safe command (one SX block), then the saturation
     law_out = [x_hat, tau, dg, nu_d, nut_d, rho_next, U_ok, adapted]
