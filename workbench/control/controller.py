@@ -652,7 +652,7 @@ def controller_step_function(design: ControllerDesign, vehicle: VehicleParams, k
     x_hat_out, nd_out, rho_out, guard_next, events, diag = sx_block(
         "controller_outputs", [x_hat_out, nd_out, rho_out, guard_next, events, diag],
         mid_in + [status, fault, tau_cmd] + sat_out, unless=fault,
-        given=((fault, 0), (status, 0), (in_ok, 1), (y_store, y_u)))
+        given=((fault, 0), (status, 0), (in_ok, 1)) + (((y_store, y_u),) if Y_LIMIT <= STATE_LIMIT else ()))
     thr_out, thr_names = ([f_out, n_sat], ["f", "n_sat"]) if limit.kind == "thrusters" else ([], [])
     return ca.Function(
         "controller_step",
