@@ -11,10 +11,10 @@ stores in its input history, and hands to the plant) is one the vehicle can obey
   f_0,i is within its limits tau_n is attainable and stays as it is, bit for bit, with f = f_0
   (the weighted least-norm thrusts, which is what the allocation returns there).  Otherwise the
   allocation (``allocation_function``, called through its public interface) gives thrusts within
-  the limits and the command becomes the wrench they achieve, T f.  The allocation branch is a
-  branch (``workbench.control.branches.call_if``): a step that needs no saturation costs one 8 x 6
-  product, straight-line SX (``saturation_parts``; the controller step evaluates it in its own
-  status block).
+  the limits and the command becomes the wrench they achieve, T f.  The allocation runs in a
+  branch (``workbench.control.branches.call_if``) taken only there: a step that needs no
+  saturation costs one 8 x 6 product, straight-line SX (``saturation_parts``; the controller step
+  evaluates it in its own status block).
 * ``box`` (a stated limit, ``tau_limit = [..6 values..]``): tau_i clipped to [-tau_limit_i,
   tau_limit_i], each axis on its own.
 * no limit (``tau_limit = "none"``, or ``"auto"`` on a vehicle without a thruster table): tau_n as
