@@ -211,7 +211,7 @@ def test_cli_compare_sweep_scores_the_mean_square_radius_on_the_seeds(tmp_path, 
     assert main(["sweep", *grid, "--seeds", "3", "--duration", "8", "--jobs", "1", "--engine", "vm",
                  "--out", str(sweep_dir)]) == 0
     capsys.readouterr()
-    assert main(["stability", *grid, "--no-certificate", "--jsr-length", "0", "--no-measure",
+    assert main(["stability", *grid, "--no-certificate", "--jsr-length", "0", "--no-measure", "--no-manoeuvre",
                  "--compare-sweep", str(sweep_dir), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     c = res["cells"][0]
@@ -227,3 +227,5 @@ def test_cli_compare_sweep_scores_the_mean_square_radius_on_the_seeds(tmp_path, 
     assert s["budget"]["window_start_s"] == 0.0 and s["budget"]["available_s"] == 0.0
     assert c["ms_settles"] is False and c["ms_time_constant_s"] == pytest.approx(0.2 / -np.log(c["ms_spectral_radius"]))
     assert s["predicted_stable_cells"] == 0 and s["holds"] is True
+    # --no-manoeuvre: no frozen-time growth along the motion, the settling starts from e0 alone
+    assert "manoeuvre" not in c and s["manoeuvre"] is False and c["e_start_over_tol"] == s["budget"]["e0_over_tol"]

@@ -224,6 +224,27 @@ def _link_table(m) -> Table | None:
                  "the loop, however improbable).")
 
 
+def seed_agreement_table(study) -> Table | None:
+    """The two predictions scored on the seeds, one row each (from the study's
+    ``mean_square_agreement`` and ``settling_agreement``, written by ``uuvwb stability
+    --compare-sweep``): mean-square stable (ms_spectral_radius < 1) and predicted to settle
+    (ms_settles).  None when the study was not compared with a sweep."""
+    rows = []
+    for name, a in (("mean-square stable", getattr(study, "mean_square_agreement", None)),
+                    ("predicted to settle", getattr(study, "settling_agreement", None))):
+        if not a:
+            continue
+        low = a["predicted_stable_min_share"]
+        rows.append([name, a["cells"], a["predicted_stable_cells"], "-" if low is None else fmt(low),
+                     f"{a['all_fail_predicted_unstable']} of {a['all_fail_cells']}", a["false_alarms"],
+                     "yes" if a["holds"] else "no"])
+    if not rows:
+        return None
+    return Table(["prediction", "cells", "predicted", "lowest share of stable seeds among them",
+                  "cells whose seeds all fail: predicted not", "false alarms (>= 95 % stable, predicted not)",
+                  "both rules hold"], rows)
+
+
 def combined_margins(recs: list[Any]):
     """One margins record from several (e.g. one ``uuvwb stability --margins`` run per h): the
     rows of all, a later record's row replacing an earlier one of the same (controller, h[, d]);
@@ -264,6 +285,15 @@ def render_link(records, ctx) -> list[Section]:
                              "Left: the mean-square radius of the linearised loop per cell under the link's "
                              "distribution; right: the share of simulated seeds classed stable in the same cell (- : the "
                              "sweep has no cell at that h and d)."))
+        t = seed_agreement_table(study)
+        if t is not None:
+            blocks.append(Para("The two rules scored on the seeds: every cell predicted stable has at least 95 % of "
+                               "its seeds stable, and every cell whose seeds all fail is predicted not. Mean-square "
+                               "stable is the radius alone; predicted to settle also asks that the error the "
+                               "manoeuvre leaves (the initial error times the frozen-time growth along the nominal "
+                               "run of the motion) shrink to the tolerance, at the error-visible mean-square rate "
+                               "(U frozen for the adaptive law), before the acceptance window (docs/stability.md)."))
+            blocks.append(t)
         if seeds and min(seeds) < MIN_SEEDS:
             blocks.append(Para(f"The map has {', '.join(map(str, seeds))} seed(s) a cell: a share of so few runs is "
                                f"not a probability. For at least {MIN_SEEDS} seeds a cell: "

@@ -46,13 +46,21 @@ JSON, per cell (--json, DIR/stability.json; docs/stability.md):
   with --compare-sweep:              stable_share (share of the cell's seeds whose class is stable), seeds;
                                      the summary's mean_square_agreement: predicted_stable_cells,
                                      predicted_stable_min_share, all_fail_cells, all_fail_predicted_unstable,
-                                     false_alarms, holds; per cell ms_time_constant_s (2 h / -ln
-                                     ms_spectral_radius: the rms e-folding time), ms_settling_time_s
-                                     (its time to bring the initial error down to the acceptance
-                                     tolerance), ms_settles (mean-square stable and settled between the
-                                     end of the reference motion and the acceptance window), and the
-                                     summary's settling_agreement: the same rules for ms_settles, with
-                                     its budget (e0_over_tol, available_s)
+                                     false_alarms, holds; per cell ms_time_constant_s (2 h / -ln of
+                                     the error-visible radius: ms_spectral_radius_U_frozen for a law
+                                     that adapts, else ms_spectral_radius; ms_settling_radius_of says
+                                     which), ms_settling_time_s (its time to bring the error the
+                                     manoeuvre leaves, e_start_over_tol, down to the acceptance
+                                     tolerance), ms_settles (predicted to settle: mean-square stable
+                                     and settled between the end of the reference motion and the
+                                     acceptance window), and the summary's settling_agreement: the same
+                                     rules for ms_settles, with its budget (e0_over_tol, available_s)
+  ms_spectral_radius_U_frozen        adaptive laws: the mean-square radius with U held at the
+                                     operating point (the loop that moves the position/attitude error)
+  manoeuvre                          cells mean-square stable, a moving reference: log_growth (ln G,
+                                     the frozen-time growth sum_k n_k ln rho(t_k) along the nominal
+                                     run of the motion, U frozen for an adaptive law), max_rho,
+                                     fraction_rho_above_1, t, spectral_radius, jacobians, wall_time_s
   region (--region)                  cells certified by the indirect method: radius_position_m, radius_attitude_rad (the
                                      largest displacement of the vehicle, in every copy the loop keeps,
                                      inside the level set), level, rigour ("estimate": sampled;
@@ -86,6 +94,14 @@ def register(sub) -> None:
                          "random: a uniform or pmf delay, or losses; ~1-5 s a cell)")
     ms.add_argument("--no-mean-square", dest="mean_square", action="store_const", const=False,
                     help="no ms_spectral_radius, also with a random link")
+    mv = p.add_mutually_exclusive_group()
+    mv.add_argument("--manoeuvre", dest="manoeuvre", action="store_const", const=True, default=None,
+                    help="every cell mean-square stable gets manoeuvre: the frozen-time growth of a perturbation "
+                         "along the nominal run (no noise, no jitter) of the reference motion, which the settling "
+                         "prediction starts from (docs/stability.md; on by default when the reference moves and the "
+                         "cells get a mean-square radius; ~5-60 s a cell)")
+    mv.add_argument("--no-manoeuvre", dest="manoeuvre", action="store_const", const=False,
+                    help="no manoeuvre growth: the settling prediction starts from the initial error alone")
     p.add_argument("--margins", action="store_true",
                    help="margins instead of the map: per controller and h the delay margin T_d* [s] (the largest "
                         "constant sensor delay with rho < 1, bisected over the continuous delay), and per cell of "
@@ -390,6 +406,7 @@ def run(args) -> int:
     delay_steps, delay_s = delay_lists(args)
     plan = StabilityPlan(h=tuple(parse_list("--h", args.h, min=1e-6, max=2.0)),
                          delay_steps=delay_steps, delay_s=delay_s, mean_square=args.mean_square,
+                         manoeuvre=args.manoeuvre,
                          controllers=tuple(parse_list("--controller", args.controller, str)),
                          certify=not args.no_certificate, gain_scale=args.gain_scale,
                          end_of_run=not args.no_end_of_run, region=args.region or args.region_rigorous,
@@ -509,9 +526,17 @@ def run(args) -> int:
               f"predicted not {what}; {a['false_alarms']} predicted not {what} with >= {a['min_share']:.0%} stable")
         if a is sa:
             b = a["budget"]
-            print(f"    (initial error {b['e0_over_tol']:.3g} x the tolerance, {b['available_s']:g} s from the end of "
-                  f"the reference motion at {b['reference_end_s']:g} s to the acceptance window at "
-                  f"{b['window_start_s']:g} s)")
+            print(f"    (initial error {b['e0_over_tol']:.3g} x the tolerance"
+                  + (", times the frozen-time growth along the nominal manoeuvre" if a.get("manoeuvre") else "")
+                  + f"; {b['available_s']:g} s from the end of the reference motion at {b['reference_end_s']:g} s "
+                  f"to the acceptance window at {b['window_start_s']:g} s; settling from the error-visible "
+                  f"mean-square radius, U frozen for an adaptive law)")
+            for f in a.get("false_alarm_cells", ()):
+                ts = f.get("ms_settling_time_s")
+                print(f"    false alarm {f['controller']} h={f['h']:g} d={f['d']}: "
+                      + ("not mean-square stable" if f["ms_spectral_radius"] >= 1.0 else
+                         f"settles in {'-' if ts is None else f'{ts:.3g}'} s")
+                      + f", stable seeds {f['stable_share']:.0%}")
         for b in a["breaks"]:
             ts = "" if a is msa or b.get("ms_settling_time_s") is None else f", settles in {b['ms_settling_time_s']:.3g} s"
             print(f"    breaks {b['controller']} h={b['h']:g} d={b['d']}: {b['rule']} (ms {b['ms_spectral_radius']:.4f}"

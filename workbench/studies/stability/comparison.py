@@ -175,9 +175,13 @@ def _seed_rules(cells: list[dict[str, Any]], predicted, *, min_share: float) -> 
         breaks.append({"controller": c["controller"], "h": c["h"], "d": c["d"], "rule": rule,
                        "ms_spectral_radius": c["ms_spectral_radius"], "spectral_radius": c.get("spectral_radius"),
                        "ms_settling_time_s": c.get("ms_settling_time_s"),
+                       "manoeuvre_log_growth": c.get("manoeuvre_log_growth"),
                        "stable_share": c["stable_share"], "seeds": c.get("seeds")})
     ctrls = list(dict.fromkeys(c["controller"] for c in have))
-    return {**block(have), "min_share": float(min_share),
+    alarms = [{"controller": c["controller"], "h": c["h"], "d": c["d"], "ms_spectral_radius": c["ms_spectral_radius"],
+               "ms_settling_time_s": c.get("ms_settling_time_s"), "stable_share": c["stable_share"]}
+              for c in have if not predicted(c) and c["stable_share"] >= min_share]
+    return {**block(have), "min_share": float(min_share), "false_alarm_cells": alarms,
             "cells_without_ms": sum(1 for c in cells if c.get("ms_spectral_radius") is None
                                     and c.get("stable_share") is not None),
             "breaks": breaks, "per_controller": {k: block([c for c in have if c["controller"] == k]) for k in ctrls}}
@@ -225,29 +229,71 @@ def settling_budget(scenario: Any) -> dict[str, Any]:
             "reference_end_s": t_ref, "window_start_s": t_win, "available_s": max(0.0, t_win - t_ref)}
 
 
-def with_settling(cells: list[dict[str, Any]], budget: dict[str, Any]) -> list[dict[str, Any]]:
-    """``cells`` with ``ms_time_constant_s`` (:func:`ms_time_constant`), ``ms_settling_time_s``
-    (:func:`ms_settling_time` at ``budget["e0_over_tol"]``) and ``ms_settles``: mean-square stable
-    and settled within ``budget["available_s"]`` (:func:`settling_budget`); None where the cell has
-    no mean-square radius."""
+def settling_radius(cell: dict[str, Any], *, error_visible: bool = True) -> tuple[float | None, str]:
+    """(radius, what it is of) that the settling time of ``cell`` is read from: for a law that
+    adapts, ``ms_spectral_radius_U_frozen`` (the loop with U held at its operating point: the
+    acceptance scores the position and attitude error, and the slowest modes of U, the leakage
+    1 - sigma a sample, move U, not the error); else, or with ``error_visible`` False, or where
+    the cell has no U-frozen radius (a record saved before it existed), ``ms_spectral_radius``,
+    the whole state."""
+    fro = cell.get("ms_spectral_radius_U_frozen")
+    if error_visible and cell.get("adapts") and fro is not None:
+        return float(fro), "U frozen"
+    r = cell.get("ms_spectral_radius")
+    return (None if r is None else float(r)), "whole state"
+
+
+def manoeuvre_log_growth(cell: dict[str, Any]) -> float | None:
+    """max(0, ln G) of the cell's frozen-time growth along the nominal manoeuvre (``manoeuvre``,
+    :func:`.ltv.manoeuvre_growth`): how much larger than the initial error the error the motion
+    leaves is taken to be (at least as large: no credit for contraction during the motion); inf
+    when the nominal run faulted during it; None where the cell has none."""
+    m = cell.get("manoeuvre")
+    if not m:
+        return None
+    if m.get("diverged_at_s") is not None:
+        return float("inf")
+    return max(0.0, float(m["log_growth"]))
+
+
+def with_settling(cells: list[dict[str, Any]], budget: dict[str, Any], *,
+                  error_visible: bool = True, manoeuvre: bool = True) -> list[dict[str, Any]]:
+    """``cells`` with ``ms_time_constant_s`` (:func:`ms_time_constant` of the radius of
+    :func:`settling_radius`, named in ``ms_settling_radius_of``), ``ms_settling_time_s`` and
+    ``ms_settles``: mean-square stable (the whole state's ``ms_spectral_radius`` < 1) and the error
+    settled within ``budget["available_s"]`` (:func:`settling_budget`); None where the cell has no
+    mean-square radius.  The settling time is :func:`ms_settling_time` from ``e_start_over_tol``:
+    ``budget["e0_over_tol"]`` times, with ``manoeuvre`` and where the cell has it, the growth the
+    frozen-time linearisation gives along the nominal manoeuvre (:func:`manoeuvre_log_growth`,
+    ``manoeuvre_log_growth`` in the row)."""
     out = []
     for c in cells:
         r = c.get("ms_spectral_radius")
-        if r is None:
-            out.append(dict(c, ms_time_constant_s=None, ms_settling_time_s=None, ms_settles=None))
+        rs, of = settling_radius(c, error_visible=error_visible)
+        if r is None or rs is None:
+            out.append(dict(c, ms_time_constant_s=None, ms_settling_time_s=None, ms_settles=None,
+                            ms_settling_radius_of=None, manoeuvre_log_growth=None, e_start_over_tol=None))
             continue
-        tau = ms_time_constant(r, c["h"])
-        ts = ms_settling_time(tau, budget["e0_over_tol"])
-        out.append(dict(c, ms_time_constant_s=tau, ms_settling_time_s=ts,
+        lg = manoeuvre_log_growth(c) if manoeuvre else None
+        e_start = (float("inf") if lg == float("inf") else
+                   float(budget["e0_over_tol"]) * float(np.exp(min(lg or 0.0, 700.0))))
+        tau = ms_time_constant(rs, c["h"])
+        ts = ms_settling_time(tau, e_start)
+        out.append(dict(c, ms_time_constant_s=tau, ms_settling_time_s=ts, ms_settling_radius_of=of,
+                        manoeuvre_log_growth=lg, e_start_over_tol=e_start,
                         ms_settles=bool(r < 1.0 and ts <= budget["available_s"])))
     return out
 
 
 def settling_agreement(cells: list[dict[str, Any]], budget: dict[str, Any], *,
-                       min_share: float = MS_STABLE_SHARE) -> dict[str, Any] | None:
+                       min_share: float = MS_STABLE_SHARE, error_visible: bool = True,
+                       manoeuvre: bool = True) -> dict[str, Any] | None:
     """The two rules of :func:`mean_square_agreement` with ``ms_settles`` as the prediction
     (:func:`with_settling` on ``cells`` at ``budget``), and ``budget`` itself.  None when no cell
     has both a mean-square radius and a share of stable seeds."""
-    rows = with_settling(cells, budget)
+    rows = with_settling(cells, budget, error_visible=error_visible, manoeuvre=manoeuvre)
     a = _seed_rules(rows, lambda c: bool(c["ms_settles"]), min_share=min_share)
-    return None if a is None else {**a, "budget": dict(budget)}
+    if a is None:
+        return None
+    return {**a, "budget": dict(budget), "error_visible": bool(error_visible),
+            "manoeuvre": bool(manoeuvre and any(c.get("manoeuvre_log_growth") is not None for c in rows))}

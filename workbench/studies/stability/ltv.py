@@ -54,3 +54,74 @@ def ltv_profile(scenario: Scenario, controller: str, *, every: int = 10) -> dict
             "max_rho_manoeuvre": float(rho[man].max()) if man.any() else None,
             "max_rho_after": float(rho[tail].max()) if tail.any() else None,
             "fraction_rho_above_1": float(np.mean(rho > 1)) if rho.size else None}
+
+
+# ------------------------------------------------------------------ the nominal manoeuvre's frozen-time growth
+MANOEUVRE_SPACING_S = 0.5      # time between the frozen-time linearisations along the reference motion
+
+
+def nominal_run_scenario(run_scenario: Scenario) -> Scenario:
+    """The cell's run without what a draw adds: no measurement noise, no losses and the nominal
+    delay every sample (no jitter) -- the one deterministic run the linear analysis speaks of."""
+    delay = run_scenario.delay.replace(pattern="none", amplitude=0)
+    noise = run_scenario.noise.replace(std=np.zeros_like(np.asarray(run_scenario.noise.std, float)),
+                                       drop_probability=0.0)
+    return run_scenario.replace(delay=delay, noise=noise)
+
+
+def manoeuvre_growth(lj: LoopJacobian, scenario: Scenario, *, spacing_s: float = MANOEUVRE_SPACING_S,
+                     hold_U: bool = False) -> dict[str, Any] | None:
+    """The frozen-time growth of a perturbation along the reference motion of ``scenario`` (a run
+    on the study's own map, sharing ``lj``'s Function; :func:`nominal_run_scenario` of the cell's
+    run): the loop is stepped from its initial state and, every ``spacing_s`` seconds from the
+    reference's ``t_start`` to its ``t_end``, the Jacobian of the one-sample map is taken at the
+    state and input of that sample and its spectral radius rho(t_k) computed (with ``hold_U``, U's
+    rows and columns left out: the loop with U frozen at its value there, as
+    ``spectral_radius_U_frozen``).  Frozen in time, a perturbation grows by rho(t_k) a sample, so
+    over the motion by G = exp(sum_k n_k ln rho(t_k)), n_k the samples between two linearisations
+    (a Riemann sum of the frozen-time rate; not a bound on the time-varying loop).
+
+    Returns log_growth (ln G), growth (G), the rho series, its maximum, the share of the motion
+    with rho > 1, the time of a fault (None) and the number of Jacobians; None for a reference
+    that does not move."""
+    import dataclasses
+    ref = scenario.reference
+    if ref.kind == "hold" or not np.any(np.asarray(ref.delta, float) != 0.0):
+        return None
+    cl = dataclasses.replace(lj.loop, scenario=scenario)
+    lay = cl.layout
+    seq = cl.sequences()
+    Uin = cl.inputs(seq)
+    z = cl.initial_state(seq)
+    h = float(scenario.controller.h)
+    every = max(1, int(round(float(spacing_s) / h)))
+    n0 = max(int(np.ceil(float(ref.t_start) / h - 1e-9)), lay.L + 1)
+    n1 = min(int(np.floor(float(ref.t_end) / h + 1e-9)), Uin.shape[1])
+    free = np.setdiff1d(np.arange(lay.size), block_indices(lay, PASS_THROUGH))
+    if hold_U:
+        free = np.setdiff1d(free, block_indices(lay, ("U",)))
+    labels = state_labels(lay)
+    dead = lay.offsets["dead"][0]
+    t, rho, weight = [], [], []
+    dead_at = None
+    for n in range(n1):
+        if n >= n0 and (n - n0) % every == 0:
+            A = lj.jac(z, Uin[:, n])
+            if not np.all(np.isfinite(A)):
+                dead_at = n * h
+                break
+            core, dec, _ = core_states(A, free)
+            rho.append(spectrum(A, core, dec, labels)["spectral_radius"])
+            t.append(n * h)
+            weight.append(min(every, n1 - n))
+        z = np.asarray(cl.run_step(z, Uin[:, n])[0]).ravel()
+        if z[dead] > 0 or not np.all(np.isfinite(z)):
+            dead_at = (n + 1) * h
+            break
+    r = np.asarray(rho, float)
+    log_g = float(np.sum(np.asarray(weight) * np.log(np.maximum(r, 1e-300)))) if r.size else 0.0
+    return {"log_growth": log_g, "growth": float(np.exp(min(log_g, 700.0))), "t": t, "spectral_radius": r.tolist(),
+            "max_rho": float(r.max()) if r.size else None,
+            "fraction_rho_above_1": float(np.mean(r > 1.0)) if r.size else None,
+            "diverged_at_s": dead_at, "jacobians": int(r.size), "spacing_s": every * h, "U_frozen": bool(hold_U),
+            "t_start": float(ref.t_start), "t_end": float(ref.t_end)}

@@ -205,14 +205,17 @@ def ms_radius_reduced(mats: dict, keys: list, P: np.ndarray, *, method: str = "a
                               max((b["dropped_singular_value"] for b in blocks), default=0.0)}}
 
 
-def ms_spectral_radius(lj: LoopJacobian, fp, d0: int, delay, noise, *, cache: dict | None = None) -> dict[str, Any] | None:
+def ms_spectral_radius(lj: LoopJacobian, fp, d0: int, delay, noise, *, cache: dict | None = None,
+                       hold: np.ndarray | None = None) -> dict[str, Any] | None:
     """The cell's (nominal delay ``d0``) mean-square spectral radius under the link's delay
     distribution (``delay``: the scenario's DelaySpec) and losses (``noise``: Bernoulli or
     Gilbert-Elliott), on the reduced model (the states that evolve in some mode, as
     :func:`.jitter.switched_modes`), by :func:`ms_radius_reduced`.  ``mean_square_stable`` iff it
     is below 1.  None when the distribution has no meaning at d0 (a pmf value below -d0).
     ``cache``: the cell's mode Jacobians (:func:`.jitter.mode_jacobians`), shared with the jitter
-    bounds.  numpy's BLAS runs on one thread here: the blocks are small (tens of states), and
+    bounds.  ``hold``: states held at their value at ``fp`` (their rows and columns left out of
+    every mode: the loop with them as parameters), e.g. the U block of an adaptive law for the
+    radius of the loop with U frozen.  numpy's BLAS runs on one thread here: the blocks are small (tens of states), and
     OpenBLAS's threads on a busy machine cost more than they gain."""
     from threadpoolctl import threadpool_limits
     from workbench.studies.stability.jitter import mode_core_states, mode_jacobians
@@ -228,6 +231,8 @@ def ms_spectral_radius(lj: LoopJacobian, fp, d0: int, delay, noise, *, cache: di
     full = mode_jacobians(lj, fp, dict.fromkeys(keys), cache)
     t_jac = time.perf_counter() - t0
     idx = mode_core_states(full, fp.free)
+    if hold is not None and len(hold):
+        idx = np.setdiff1d(idx, np.asarray(hold, dtype=int))
     with threadpool_limits(1, user_api="blas"):
         out = ms_radius_reduced({k: M[np.ix_(idx, idx)] for k, M in full.items()}, keys, P)
     out.update(mean_square_stable=bool(out["ms_spectral_radius"] < 1.0), modes=len(modes), states=int(idx.size),

@@ -16,9 +16,9 @@ from workbench.studies.stability.certificates import certificate_for_cell, indir
 from workbench.studies.stability.comparison import (agreement, mean_square_agreement, settling_agreement,
                                                     settling_budget, with_seed_shares, with_settling)
 from workbench.studies.stability.jitter import jsr_bounds, switched_modes
-from workbench.studies.stability.linearisation import (LoopJacobian, analysis_design, fixed_point, has_root,
-                                                       spectrum, stable_prefix, state_labels)
-from workbench.studies.stability.ltv import ltv_profile
+from workbench.studies.stability.linearisation import (LoopJacobian, analysis_design, block_indices, fixed_point,
+                                                       has_root, spectrum, stable_prefix, state_labels)
+from workbench.studies.stability.ltv import ltv_profile, manoeuvre_growth, nominal_run_scenario
 from workbench.studies.stability.mean_square import ms_spectral_radius, random_link
 from workbench.studies.stability.operating_point import cell_run_scenario, operating_points
 from workbench.studies.stability.region import cell_region
@@ -42,7 +42,9 @@ def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None 
     and rad; None elsewhere).  ``link``: (DelaySpec, NoiseSpec) of the scenario's link: the cell gets
     ``ms_spectral_radius`` (:mod:`.mean_square`: the second-moment radius of the loop as a Markov
     jump linear system under that delay distribution and losses; rho^2 for a constant delay
-    without losses) and ``mean_square`` (its modes, states, method, time)."""
+    without losses) and ``mean_square`` (its modes, states, method, time); an adaptive law also
+    ``ms_spectral_radius_U_frozen``, the same radius with U held at the operating point (the loop
+    that moves the position and attitude error; None for a law with U fixed)."""
     t0 = time.perf_counter()
     labels = state_labels(lj.layout) if labels is None else labels
     sc = lj.loop.scenario
@@ -93,12 +95,18 @@ def analyse_cell(lj: LoopJacobian, d: int, controller: str, labels: list | None 
         cell["jsr"] = None
     # mean-square stability under the link's distribution (delays in whole periods only)
     cell["ms_spectral_radius"], cell["mean_square_stable"], cell["mean_square"] = None, None, None
+    cell["ms_spectral_radius_U_frozen"] = None
     if link is not None and not sc.delay.seconds:
         ms = ms_spectral_radius(lj, fp, int(d), link[0], link[1], cache=mode_cache)
         if ms is not None:
             cell["ms_spectral_radius"] = ms["ms_spectral_radius"]
             cell["mean_square_stable"] = ms["mean_square_stable"]
             cell["mean_square"] = ms
+            if adapts:          # the same chain with U held at the operating point (the error's loop)
+                fro = ms_spectral_radius(lj, fp, int(d), link[0], link[1], cache=mode_cache,
+                                         hold=block_indices(lj.layout, ("U",)))
+                cell["ms_spectral_radius_U_frozen"] = fro["ms_spectral_radius"]
+                ms["U_frozen"] = {k: fro[k] for k in ("ms_spectral_radius", "method", "states", "wall_time_s")}
     # constant-delay verdict and the jitter's necessary condition together
     cell["stable_switched"] = bool(cell["stable"] and (cell["jsr"] is None or cell["jsr"]["lower"] < 1.0))
     if region:
@@ -135,6 +143,9 @@ class StabilityPlan:
     region_rigorous: bool = False      # and its rigorous bound where the map is the plant and the law alone
     mean_square: bool | None = None    # every cell: ms_spectral_radius under the scenario's link distribution
     #                                    (None: when the link is random, mean_square.random_link)
+    manoeuvre: bool | None = None      # cells mean-square stable (else rho < 1): the frozen-time growth along
+    #                                    the nominal run of the reference motion (ltv.manoeuvre_growth;
+    #                                    None: when the reference moves and the mean square is on)
 
     def __post_init__(self) -> None:
         from workbench.base.errors import SpecError
@@ -172,6 +183,7 @@ class StabilityPlan:
                 "jsr_sdp": self.jsr_sdp, "jsr_sdp_max_states": int(self.jsr_sdp_max_states),
                 "jsr_sdp_time_s": float(self.jsr_sdp_time_s),
                 "gain_scale": self.gain_scale, "end_of_run": bool(self.end_of_run),
+                **({"manoeuvre": bool(self.manoeuvre)} if self.manoeuvre is not None else {}),
                 "region": bool(self.region), "region_rigorous": bool(self.region_rigorous),
                 **({"mean_square": bool(self.mean_square)} if self.mean_square is not None else {})}
 
@@ -234,7 +246,9 @@ class StabilityStudy(Record):
     boundaries: {controller: {"d_star": {h: d*}, "h_star": {d: h*}}} (:func:`boundaries`);
     h_max_conditions: h_max of (55)-(57) for the scenario's design; timing: seconds;
     mean_square_agreement: the mean-square radius against the share of stable seeds per cell;
-    settling_agreement: the same rules for ms_settles (the radius settles within the run)."""
+    settling_agreement: the same rules for ms_settles (predicted to settle: mean-square stable and
+    the error-visible radius brings the error the manoeuvre leaves within the tolerance before
+    the acceptance window)."""
 
     ROWS: ClassVar[dict[str, dict[str, Any]]] = {
         "cells": {"controller": "str", "h": "num", "d": "num", "spectral_radius": "num?", "stable": "bool?"}}
@@ -336,11 +350,44 @@ def _analyse_group(args: tuple) -> tuple[list[dict[str, Any]], float]:
                             region_rigorous=plan.region_rigorous,
                             link=(base.delay, base.noise) if mean_square_on(base, plan) else None)
         cell.pop("_fp", None)
+        if manoeuvre_on(base, plan):
+            cell["manoeuvre"] = cell_manoeuvre(lj, base, plan, ctrl, h, int(d), cell)
+            cell["wall_time_s"] += (cell["manoeuvre"] or {}).get("wall_time_s", 0.0)
         if plan.delay_s:
             cell["delay_s"] = float(plan.delay_s[i])
             cell["T_d"] = float(plan.delay_s[i])
         cells.append(cell)
     return cells, lj.build_time_s
+
+
+def manoeuvre_on(base: Scenario, plan: StabilityPlan) -> bool:
+    """Whether the cells get ``manoeuvre`` (:func:`cell_manoeuvre`): as the plan says, by default
+    (None) when the scenario's reference moves and the cells get a mean-square radius (the
+    settling prediction reads it); never with delays in seconds."""
+    if plan.delay_s:
+        return False
+    ref = base.reference
+    moves = ref.kind != "hold" and bool(np.any(np.asarray(ref.delta, float) != 0.0))
+    return bool(moves and mean_square_on(base, plan)) if plan.manoeuvre is None else bool(plan.manoeuvre)
+
+
+def cell_manoeuvre(lj: LoopJacobian, base: Scenario, plan: StabilityPlan, ctrl: str, h: float, d: int,
+                   cell: dict[str, Any]) -> dict[str, Any] | None:
+    """The frozen-time growth along the nominal run of the cell (:func:`.ltv.manoeuvre_growth` on
+    :func:`.ltv.nominal_run_scenario` of the cell's run, on the study's own Function; U frozen for
+    a law that adapts) with ``wall_time_s``; only where it can change a prediction: a cell that is
+    mean-square stable (without a mean-square radius: rho < 1).  None elsewhere or when the
+    reference does not move."""
+    r = cell.get("ms_spectral_radius")
+    if not ((r is not None and r < 1.0) or (r is None and cell["stable"])):
+        return None
+    t0 = time.perf_counter()
+    run = analysis_design(cell_run_scenario(base, plan.h, plan.delay_steps, h, d, plan.gain_scale), ctrl)
+    mg = manoeuvre_growth(lj, nominal_run_scenario(run), hold_U=bool(cell["adapts"]))
+    if mg is None:
+        return None
+    mg["wall_time_s"] = time.perf_counter() - t0
+    return mg
 
 
 def mean_square_on(base: Scenario, plan: StabilityPlan) -> bool:
