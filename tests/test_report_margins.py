@@ -72,3 +72,16 @@ def test_margins_of_several_runs_are_combined():
     m = combined_margins([a, b])
     assert sorted((r["h"], r["T_d_star"]) for r in m.delay) == [(0.1, 0.91), (0.2, 0.83), (0.3, 0.69)]
     assert len(m.cells) == 1
+
+
+def test_seed_agreement_table_shows_both_predictions():
+    """A study compared with a sweep: one row per prediction, mean-square stable and predicted to
+    settle, with the counts of the two rules as written in its agreement blocks."""
+    from workbench.report.margins import seed_agreement_table
+    ms = {"cells": 90, "predicted_stable_cells": 76, "predicted_stable_min_share": 0.05, "all_fail_cells": 13,
+          "all_fail_predicted_unstable": 13, "false_alarms": 1, "holds": False}
+    st = dict(ms, predicted_stable_cells=66, predicted_stable_min_share=1.0, false_alarms=5, holds=True)
+    t = seed_agreement_table(SimpleNamespace(mean_square_agreement=ms, settling_agreement=st))
+    assert t.rows == [["mean-square stable", 90, 76, "0.05", "13 of 13", 1, "no"],
+                      ["predicted to settle", 90, 66, "1", "13 of 13", 5, "yes"]]
+    assert seed_agreement_table(SimpleNamespace(cells=[])) is None

@@ -434,7 +434,8 @@ def run_stability(base: Scenario, plan: StabilityPlan, *,
     cond = scenario_conditions(base)
     times = [c["wall_time_s"] for c in cells]
     return StabilityStudy(
-        scenario=base.name, plan={**plan.to_dict(), "mean_square": mean_square_on(base, plan)}, cells=tuple(cells), boundaries=boundaries(cells),
+        scenario=base.name, plan={**plan.to_dict(), "mean_square": mean_square_on(base, plan),
+                                     "manoeuvre": manoeuvre_on(base, plan)}, cells=tuple(cells), boundaries=boundaries(cells),
         h_max_conditions=cond.h_max,
         timing={"total_s": time.perf_counter() - t_start, "jacobian_builds_s": builds,
                 "per_cell_s_median": float(np.median(times)) if times else None,
