@@ -47,6 +47,12 @@ def sx_block(name: str, outputs: list, inputs: list, *, unless=None, given: tupl
     inputs = list(inputs)
     syms = [ca.MX.sym(f"i{k}", v.sparsity()) for k, v in enumerate(inputs)]
     f = ca.Function(name, syms, ca.graph_substitute(list(outputs), inputs, syms)).expand()
+    # only the inputs the block reads are passed (each argument is a pointer set up per call)
+    xs = f.sx_in()
+    out = ca.veccat(*f.call(xs))
+    keep = [k for k, x in enumerate(xs) if x.numel() and ca.depends_on(out, x)]
+    inputs, syms = [inputs[k] for k in keep], [syms[k] for k in keep]
+    f = ca.Function(name, [xs[k] for k in keep], f.call(xs))
     if unless is None:
         return f.call(inputs)
     # an input's value goes into the expanded block, an inner expression's into the MX graph
