@@ -558,6 +558,11 @@ class ReferenceSpec(_Spec):
         _set(self, "t_start", t0)
         _set(self, "t_end", t1)
 
+    @property
+    def moves(self) -> bool:
+        """Whether the reference moves: a manoeuvre kind with a displacement that is not zero."""
+        return self.kind != "hold" and bool(np.any(np.asarray(self.delta, float) != 0.0))
+
 
 @dataclass(frozen=True)
 class LimitsSpec(_Spec):

@@ -221,8 +221,7 @@ def settling_budget(scenario: Any) -> dict[str, Any]:
     ref, acc = scenario.reference, scenario.acceptance
     err = np.asarray(scenario.eta0, float) - np.asarray(ref.start, float)
     pos, att = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:6]))
-    moves = ref.kind != "hold" and bool(np.any(np.asarray(ref.delta, float) != 0.0))
-    t_ref = float(ref.t_end) if moves else 0.0
+    t_ref = float(ref.t_end) if ref.moves else 0.0
     t_win = max(0.0, float(scenario.duration_s) - float(acc.window_s))
     return {"e0_position_m": pos, "e0_attitude_rad": att,
             "e0_over_tol": max(pos / float(acc.position_tol_m), att / float(acc.attitude_tol_rad)),

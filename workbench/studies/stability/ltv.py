@@ -86,7 +86,7 @@ def manoeuvre_growth(lj: LoopJacobian, scenario: Scenario, *, spacing_s: float =
     that does not move."""
     import dataclasses
     ref = scenario.reference
-    if ref.kind == "hold" or not np.any(np.asarray(ref.delta, float) != 0.0):
+    if not ref.moves:
         return None
     cl = dataclasses.replace(lj.loop, scenario=scenario)
     lay = cl.layout

@@ -366,9 +366,8 @@ def manoeuvre_on(base: Scenario, plan: StabilityPlan) -> bool:
     settling prediction reads it); never with delays in seconds."""
     if plan.delay_s:
         return False
-    ref = base.reference
-    moves = ref.kind != "hold" and bool(np.any(np.asarray(ref.delta, float) != 0.0))
-    return bool(moves and mean_square_on(base, plan)) if plan.manoeuvre is None else bool(plan.manoeuvre)
+    return (bool(base.reference.moves and mean_square_on(base, plan)) if plan.manoeuvre is None
+            else bool(plan.manoeuvre))
 
 
 def cell_manoeuvre(lj: LoopJacobian, base: Scenario, plan: StabilityPlan, ctrl: str, h: float, d: int,
