@@ -287,12 +287,13 @@ def render_link(records, ctx) -> list[Section]:
                              "sweep has no cell at that h and d)."))
         t = seed_agreement_table(study)
         if t is not None:
+            settle = ("; predicted to settle also asks that the error the manoeuvre leaves (the initial error "
+                      "times the frozen-time growth along the nominal run of the motion) shrink to the tolerance, "
+                      "at the error-visible mean-square rate (U frozen for the adaptive law), before the acceptance "
+                      "window" if len(t.rows) > 1 else "")
             blocks.append(Para("The two rules scored on the seeds: every cell predicted stable has at least 95 % of "
                                "its seeds stable, and every cell whose seeds all fail is predicted not. Mean-square "
-                               "stable is the radius alone; predicted to settle also asks that the error the "
-                               "manoeuvre leaves (the initial error times the frozen-time growth along the nominal "
-                               "run of the motion) shrink to the tolerance, at the error-visible mean-square rate "
-                               "(U frozen for the adaptive law), before the acceptance window (docs/stability.md)."))
+                               f"stable is the radius alone{settle} (docs/stability.md)."))
             blocks.append(t)
         if seeds and min(seeds) < MIN_SEEDS:
             blocks.append(Para(f"The map has {', '.join(map(str, seeds))} seed(s) a cell: a share of so few runs is "

@@ -64,8 +64,10 @@ def stability_record(sc: Scenario, plan, summary, *, full: bool = False,
 
     from workbench.studies.stability import StabilityPlan, run_stability
     step = step or (lambda s: None)
+    # no manoeuvre growth: it feeds the settling prediction only, which the map is not scored on here
+    # (its 50 s runs leave no time between the end of the motion and the acceptance window)
     splan = StabilityPlan(h=tuple(plan.h), delay_steps=tuple(plan.delay_steps), controllers=tuple(plan.controllers),
-                          jsr_length=None if full else 0, end_of_run=full)
+                          jsr_length=None if full else 0, end_of_run=full, manoeuvre=False)
     jobs = min(2, os.cpu_count() or 1)
     study = run_stability(sc, splan, jobs=jobs,
                           progress=lambda k, n: step(f"stability study {k}/{n} cells") if k == n and n else None)
