@@ -114,30 +114,56 @@ def vm_checksum(f: ca.Function, inputs: list[np.ndarray]) -> float:
     return s
 
 
-def run_c_benchmark(f: ca.Function, inputs: list[np.ndarray], *, calls: int = 200_000, repeats: int = 7,
-                    flags: tuple[str, ...] | None = None, folder: Path | None = None) -> dict:
-    """Compile and run the standalone harness; ns per call (median, min, max) and the checksum check."""
+def compile_harness(folder: Path, function: str, flags: tuple[str, ...] | None = None) -> Path:
+    """gcc on ``folder``'s ``main.c`` and ``<function>_bench.c`` (``write_harness``) with ``flags``
+    (default ``buildcache.OPT_FLAGS``, without the shared-library ones); the executable."""
     cc = codegen.find_compiler()
     if cc is None:
         raise codegen.CompilerUnavailable("no C compiler")
-    flags = tuple(codegen.OPT_FLAGS if flags is None else flags)
-    flags = tuple(fl for fl in flags if fl not in ("-fPIC", "-fno-semantic-interposition"))
-    folder = Path(tempfile.mkdtemp(prefix="uuvwb-cbench-")) if folder is None else folder
-    folder.mkdir(parents=True, exist_ok=True)
-    main = write_harness(f, inputs, folder, calls, repeats)
+    flags = harness_flags(flags)
     exe = folder / "bench"
-    cmd = [cc, *codegen.STRICT_FLAGS, *flags, str(main), str(folder / f"{f.name()}_bench.c"), "-o", str(exe), "-lm"]
+    cmd = [cc, *codegen.STRICT_FLAGS, *flags, str(folder / "main.c"), str(folder / f"{function}_bench.c"), "-o",
+           str(exe), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode:
         raise RuntimeError(f"harness build failed ({' '.join(cmd)}):\n{proc.stderr[-3000:]}")
+    return exe
+
+
+def harness_flags(flags: tuple[str, ...] | None = None) -> tuple[str, ...]:
+    flags = tuple(codegen.OPT_FLAGS if flags is None else flags)
+    return tuple(fl for fl in flags if fl not in ("-fPIC", "-fno-semantic-interposition"))
+
+
+def run_harness(exe: Path, checksum_vm: float) -> dict:
+    """One run of a harness: ns per call (median, min, max over its repeats), its checksum against
+    ``checksum_vm``."""
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
     checksum, med, lo, hi = (float(v) for v in out)
-    ref = vm_checksum(f, inputs)
+    return {"ns_median": med, "ns_min": lo, "ns_max": hi, "checksum_c": checksum, "checksum_vm": checksum_vm,
+            "matches_vm": bool(abs(checksum - checksum_vm) <= 1e-9 * max(1.0, abs(checksum_vm)))}
+
+
+def callgrind_instructions(exe: Path) -> int:
+    """Instructions of one run of ``exe`` under ``valgrind --tool=callgrind`` (its totals line)."""
+    cg = exe.parent / "cg.out"
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe)], check=True,
+                   capture_output=True)
+    summary = [ln for ln in cg.read_text().splitlines() if ln.startswith("summary:") or ln.startswith("totals:")]
+    return int(summary[-1].split()[1])
+
+
+def run_c_benchmark(f: ca.Function, inputs: list[np.ndarray], *, calls: int = 200_000, repeats: int = 7,
+                    flags: tuple[str, ...] | None = None, folder: Path | None = None) -> dict:
+    """Compile and run the standalone harness; ns per call (median, min, max) and the checksum check."""
+    folder = Path(tempfile.mkdtemp(prefix="uuvwb-cbench-")) if folder is None else folder
+    folder.mkdir(parents=True, exist_ok=True)
+    main = write_harness(f, inputs, folder, calls, repeats)
+    exe = compile_harness(folder, f.name(), flags)
+    r = run_harness(exe, vm_checksum(f, inputs))
     src = (folder / f"{f.name()}_bench.c").read_text() + main.read_text()
     heap_free = not any(k in src for k in ("malloc(", "calloc(", "realloc("))
-    return {"function": f.name(), "calls": calls, "repeats": repeats, "flags": list(flags),
-            "ns_median": med, "ns_min": lo, "ns_max": hi, "checksum_c": checksum, "checksum_vm": ref,
-            "matches_vm": bool(abs(checksum - ref) <= 1e-9 * max(1.0, abs(ref))),
+    return {"function": f.name(), "calls": calls, "repeats": repeats, "flags": list(harness_flags(flags)), **r,
             "sz_w": int(f.sz_w()), "sz_iw": int(f.sz_iw()), "heap_free": heap_free, "folder": str(folder)}
 
 
@@ -237,22 +263,12 @@ def callgrind_per_call(f: ca.Function, inputs: list[np.ndarray], folder: Path,
     import shutil
     if shutil.which("valgrind") is None:
         return None
-    cc = codegen.find_compiler()
-    flags = tuple(codegen.OPT_FLAGS if flags is None else flags)
-    flags = tuple(fl for fl in flags if fl not in ("-fPIC", "-fno-semantic-interposition"))
     counts = []
     for calls in (500, 1500):
         sub = folder / f"cg{calls}"
         sub.mkdir(parents=True, exist_ok=True)
-        main = write_harness(f, inputs, sub, calls, 1)
-        exe = sub / "bench"
-        subprocess.run([cc, *codegen.STRICT_FLAGS, *flags, str(main), str(sub / f"{f.name()}_bench.c"), "-o", str(exe),
-                        "-lm"], check=True, capture_output=True)
-        cg = sub / "cg.out"
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe)], check=True,
-                       capture_output=True)
-        summary = [ln for ln in cg.read_text().splitlines() if ln.startswith("summary:") or ln.startswith("totals:")]
-        counts.append(int(summary[-1].split()[1]))
+        write_harness(f, inputs, sub, calls, 1)
+        counts.append(callgrind_instructions(compile_harness(sub, f.name(), flags)))
     return (counts[1] - counts[0]) / 1000.0
 
 

@@ -28,10 +28,11 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-if str(HERE.parent) not in sys.path:
-    sys.path.insert(0, str(HERE.parent))
+for _p in (HERE.parent, HERE):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 
-from workbench.base import buildcache as codegen  # noqa: E402
+from controller_step import callgrind_instructions, compile_harness, run_harness  # noqa: E402
 
 PRE_GUARD_COMMIT = "db0e426"     # the parent of the commit that added the controller step's guards
 
@@ -85,36 +86,6 @@ def write_historic_harnesses(folder: Path, builds: dict[str, tuple[int, int]], *
     info = json.loads(proc.stdout.strip().splitlines()[-1])
     info.update(commit=commit, folders={name: str(folder / name) for name in builds})
     return info
-
-
-def compile_harness(folder: Path, function: str, flags: tuple[str, ...] | None = None) -> Path:
-    """gcc with today's flags (``buildcache.OPT_FLAGS`` without the shared-library ones)."""
-    cc = codegen.find_compiler()
-    if cc is None:
-        raise codegen.CompilerUnavailable("no C compiler")
-    flags = tuple(codegen.OPT_FLAGS if flags is None else flags)
-    flags = tuple(fl for fl in flags if fl not in ("-fPIC", "-fno-semantic-interposition"))
-    exe = folder / "bench"
-    subprocess.run([cc, *codegen.STRICT_FLAGS, *flags, str(folder / "main.c"), str(folder / f"{function}_bench.c"),
-                    "-o", str(exe), "-lm"], check=True, capture_output=True)
-    return exe
-
-
-def run_harness(exe: Path, checksum_vm: float) -> dict:
-    """One run of a harness: ns per call (median, min, max over its repeats) and the checksum check."""
-    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
-    checksum, med, lo, hi = (float(v) for v in out)
-    return {"ns_median": med, "ns_min": lo, "ns_max": hi, "checksum_c": checksum, "checksum_vm": checksum_vm,
-            "matches_vm": bool(abs(checksum - checksum_vm) <= 1e-9 * max(1.0, abs(checksum_vm)))}
-
-
-def callgrind_instructions(exe: Path) -> int:
-    """Instructions of one run of ``exe`` under callgrind (its totals line)."""
-    cg = exe.parent / "cg.out"
-    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe)], check=True,
-                   capture_output=True)
-    summary = [ln for ln in cg.read_text().splitlines() if ln.startswith("summary:") or ln.startswith("totals:")]
-    return int(summary[-1].split()[1])
 
 
 class HistoricStep:
