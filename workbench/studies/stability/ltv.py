@@ -14,6 +14,32 @@ from workbench.studies.stability.linearisation import (PASS_THROUGH, LoopJacobia
                                                        core_states, spectrum, state_labels)
 
 # ------------------------------------------------------------------ along a trajectory (LTV)
+def frozen_time_radii(lj: LoopJacobian, step, z: np.ndarray, U: np.ndarray, take, free: np.ndarray, *,
+                      stop_on_nonfinite: bool = False) -> tuple[list[tuple[int, float, np.ndarray]], int | None]:
+    """Step a loop from ``z`` over the input columns of ``U`` (``step(z, u)[0]``: the next state)
+    and, at each sample n with ``take(n)``, take the spectral radius of ``lj``'s one-sample
+    Jacobian at (z_n, u_n) on the states ``free`` (pass-through rows out, decoupled ones by their
+    diagonal: :func:`core_states`).  A Jacobian that is not finite is skipped, or with
+    ``stop_on_nonfinite`` ends the series there.  Returns ([(n, rho, z_n)], the sample at which
+    the run faulted or stopped, else None)."""
+    lay = lj.layout
+    labels = state_labels(lay)
+    dead = lay.offsets["dead"][0]
+    rows: list[tuple[int, float, np.ndarray]] = []
+    for n in range(U.shape[1]):
+        if take(n):
+            A = lj.jac(z, U[:, n])
+            if np.all(np.isfinite(A)):
+                core, dec, _ = core_states(A, free)
+                rows.append((n, spectrum(A, core, dec, labels)["spectral_radius"], z))
+            elif stop_on_nonfinite:
+                return rows, n
+        z = np.asarray(step(z, U[:, n])[0]).ravel()
+        if z[dead] > 0 or not np.all(np.isfinite(z)):
+            return rows, n + 1
+    return rows, None
+
+
 def ltv_profile(scenario: Scenario, controller: str, *, every: int = 10) -> dict[str, Any]:
     """Frozen-time spectral radius of the root-free linearisation along the run the simulation
     makes (full law, the scenario's manoeuvre, jitter and noise): the loop is stepped sample by
@@ -29,24 +55,12 @@ def ltv_profile(scenario: Scenario, controller: str, *, every: int = 10) -> dict
     U = full.inputs(seq)
     z = full.initial_state(seq)
     free = np.setdiff1d(np.arange(lay.size), block_indices(lay, PASS_THROUGH))
-    labels = state_labels(lay)
-    t, rho, err = [], [], []
     h = scenario.controller.h
-    dead_at = None
-    for n in range(U.shape[1]):
-        if n % every == 0 and n > lay.L:
-            A = lj.jac(z, U[:, n])
-            if np.all(np.isfinite(A)):
-                core, dec, _ = core_states(A, free)
-                rho.append(spectrum(A, core, dec, labels)["spectral_radius"])
-                t.append(n * h)
-                err.append(float(np.linalg.norm(lay.get(z, "x").ravel()[:3] - U[:3, n])))
-        zn, out = full.run_step(z, U[:, n])
-        z = np.asarray(zn).ravel()
-        if z[lay.offsets["dead"][0]] > 0 or not np.all(np.isfinite(z)):
-            dead_at = (n + 1) * h
-            break
-    t, rho = np.asarray(t), np.asarray(rho)
+    rows, dead = frozen_time_radii(lj, full.run_step, z, U, lambda n: n % every == 0 and n > lay.L, free)
+    dead_at = None if dead is None else dead * h
+    t = np.asarray([n * h for n, _, _ in rows])
+    rho = np.asarray([r for _, r, _ in rows])
+    err = [float(np.linalg.norm(lay.get(zn, "x").ravel()[:3] - U[:3, n])) for n, _, zn in rows]
     ref = scenario.reference
     man = (t >= ref.t_start) & (t <= ref.t_end) if ref.kind != "hold" else np.zeros(t.size, bool)
     tail = t > (ref.t_end if ref.kind != "hold" else 0.0)
@@ -100,25 +114,12 @@ def manoeuvre_growth(lj: LoopJacobian, scenario: Scenario, *, spacing_s: float =
     free = np.setdiff1d(np.arange(lay.size), block_indices(lay, PASS_THROUGH))
     if hold_U:
         free = np.setdiff1d(free, block_indices(lay, ("U",)))
-    labels = state_labels(lay)
-    dead = lay.offsets["dead"][0]
-    t, rho, weight = [], [], []
-    dead_at = None
-    for n in range(n1):
-        if n >= n0 and (n - n0) % every == 0:
-            A = lj.jac(z, Uin[:, n])
-            if not np.all(np.isfinite(A)):
-                dead_at = n * h
-                break
-            core, dec, _ = core_states(A, free)
-            rho.append(spectrum(A, core, dec, labels)["spectral_radius"])
-            t.append(n * h)
-            weight.append(min(every, n1 - n))
-        z = np.asarray(cl.run_step(z, Uin[:, n])[0]).ravel()
-        if z[dead] > 0 or not np.all(np.isfinite(z)):
-            dead_at = (n + 1) * h
-            break
-    r = np.asarray(rho, float)
+    rows, dead = frozen_time_radii(lj, cl.run_step, z, Uin[:, :n1], lambda n: n >= n0 and (n - n0) % every == 0,
+                                   free, stop_on_nonfinite=True)
+    dead_at = None if dead is None else dead * h
+    t = [n * h for n, _, _ in rows]
+    weight = [min(every, n1 - n) for n, _, _ in rows]
+    r = np.asarray([x for _, x, _ in rows], float)
     log_g = float(np.sum(np.asarray(weight) * np.log(np.maximum(r, 1e-300)))) if r.size else 0.0
     return {"log_growth": log_g, "growth": float(np.exp(min(log_g, 700.0))), "t": t, "spectral_radius": r.tolist(),
             "max_rho": float(r.max()) if r.size else None,
