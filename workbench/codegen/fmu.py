@@ -504,46 +504,32 @@ static int can_set(Inst *c, int kind) {{
     return c->state == ST_INSTANTIATED || c->state == ST_INIT || c->state == ST_STEP;
 }}
 
-/* the FMI getters and setters, one per type: look each value reference up, then copy (a setter
-   refuses an output, and a fixed parameter after initialization) */
-#define FMU_GETTER(TYPE, CTYPE, LOOKUP) \
-fmi2Status fmi2Get##TYPE(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2##TYPE v[]) {{ \
+/* the FMI getters and setters, one per type (DIR Get or Set): look each value reference up, then
+   COPY; a setter (SETTER 1) refuses an output, and a fixed parameter after initialization */
+#define FMU_ACCESS(DIR, TYPE, CTYPE, LOOKUP, VCONST, SETTER, COPY) \
+fmi2Status fmi2##DIR##TYPE(fmi2Component comp, const fmi2ValueReference vr[], size_t n, VCONST fmi2##TYPE v[]) {{ \
     Inst *c = (Inst *)comp; \
     size_t i; \
     int kind; \
     if (!c) return fmi2Error; \
     for (i = 0; i < n; ++i) {{ \
         CTYPE *p = LOOKUP(c, vr[i], &kind); \
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2Get" #TYPE ": unknown value reference"); return fmi2Error; }} \
-        v[i] = *p; \
-    }} \
-    return fmi2OK; \
-}}
-
-#define FMU_SETTER(TYPE, CTYPE, LOOKUP, VALUE) \
-fmi2Status fmi2Set##TYPE(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2##TYPE v[]) {{ \
-    Inst *c = (Inst *)comp; \
-    size_t i; \
-    int kind; \
-    if (!c) return fmi2Error; \
-    for (i = 0; i < n; ++i) {{ \
-        CTYPE *p = LOOKUP(c, vr[i], &kind); \
-        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2Set" #TYPE ": unknown value reference"); return fmi2Error; }} \
-        if (!can_set(c, kind)) {{ \
-            logmsg(c, fmi2Error, "error", "fmi2Set" #TYPE ": an output, or a fixed parameter after initialization"); \
+        if (!p) {{ logmsg(c, fmi2Error, "error", "fmi2" #DIR #TYPE ": unknown value reference"); return fmi2Error; }} \
+        if (SETTER && !can_set(c, kind)) {{ \
+            logmsg(c, fmi2Error, "error", "fmi2" #DIR #TYPE ": an output, or a fixed parameter after initialization"); \
             return fmi2Error; \
         }} \
-        *p = VALUE; \
+        COPY; \
     }} \
     return fmi2OK; \
 }}
 
-FMU_GETTER(Real, double, real_var)
-FMU_GETTER(Integer, int, integer_var)
-FMU_GETTER(Boolean, int, boolean_var)
-FMU_SETTER(Real, double, real_var, v[i])
-FMU_SETTER(Integer, int, integer_var, v[i])
-FMU_SETTER(Boolean, int, boolean_var, v[i] ? 1 : 0)
+FMU_ACCESS(Get, Real, double, real_var, , 0, v[i] = *p)
+FMU_ACCESS(Get, Integer, int, integer_var, , 0, v[i] = *p)
+FMU_ACCESS(Get, Boolean, int, boolean_var, , 0, v[i] = *p)
+FMU_ACCESS(Set, Real, double, real_var, const, 1, *p = v[i])
+FMU_ACCESS(Set, Integer, int, integer_var, const, 1, *p = v[i])
+FMU_ACCESS(Set, Boolean, int, boolean_var, const, 1, *p = v[i] ? 1 : 0)
 
 static void shift_in(double *H, const double *col, int rows) {{
     memmove(H + rows, H, sizeof(double) * (size_t)rows * (L_HIST - 1));
